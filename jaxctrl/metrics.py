@@ -115,9 +115,9 @@ class MetricState(NamedTuple):
     peak_time: jnp.ndarray  # (nr,)
     y_final_sum: jnp.ndarray  # (nr,) sums over the final window
     e_final_sum: jnp.ndarray  # (nr,)
-    switches: jnp.ndarray  # () int32
+    switches: jnp.ndarray  # (1,) int32 (kept 1-d like the channels, so the loop fuses; see loop.rollout)
     prev_u: jnp.ndarray  # (nu,)
-    diverged: jnp.ndarray  # () bool
+    diverged: jnp.ndarray  # (1,) bool
 
 
 def init_state(cfg: MetricConfig, y0, r0, u0) -> MetricState:
@@ -137,9 +137,9 @@ def init_state(cfg: MetricConfig, y0, r0, u0) -> MetricState:
         peak_time=z,
         y_final_sum=z,
         e_final_sum=z,
-        switches=jnp.zeros((), jnp.int32),
+        switches=jnp.zeros((1,), jnp.int32),
         prev_u=u0,
-        diverged=jnp.zeros((), bool),
+        diverged=jnp.zeros((1,), bool),
     )
 
 
@@ -168,7 +168,7 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
         peak_time=jnp.where(new_peak, t, s.peak_time),
         y_final_sum=s.y_final_sum + jnp.where(in_final, y, 0.0),
         e_final_sum=s.e_final_sum + jnp.where(in_final, e, 0.0),
-        switches=s.switches + jnp.sum(sign_changed).astype(jnp.int32),
+        switches=s.switches + jnp.sum(sign_changed, keepdims=True).astype(jnp.int32),
         prev_u=u,
         diverged=s.diverged | diverged,
     )
@@ -371,7 +371,7 @@ def _assemble(cfg, s, yf, ef, t, ys, rs):
     floor = cfg.atol + 1e-4 * (jnp.max(jnp.abs(rs), axis=0) + jnp.abs(s.y0))
     growing = (err_last > cfg.growth * err_first) & (err_last > floor)
     finite = jnp.all(jnp.isfinite(ys)) & jnp.all(jnp.isfinite(yf))
-    stable = ~s.diverged & ~jnp.any(growing) & finite
+    stable = ~s.diverged[0] & ~jnp.any(growing) & finite
     cls = jnp.where(stable, cls, UNSTABLE).astype(jnp.int32)
     return {
         "rise_time": rise,
@@ -387,7 +387,7 @@ def _assemble(cfg, s, yf, ef, t, ys, rs):
         "ise": jnp.sum(s.ise),
         "itae": jnp.sum(s.itae),
         "effort": jnp.sum(s.effort),
-        "switches": s.switches,
+        "switches": s.switches[0],
         "damping_ratio": zeta,
         "natural_frequency": wn,
         "stable": stable,

@@ -1,31 +1,51 @@
-"""Fixed-step integrators for ``xdot = f(params, x, u, d)`` and exact ZOH discretisation."""
+"""Fixed-step integrators for ``xdot = f(params, x, u, d)`` and exact ZOH discretisation.
+
+``rk4`` and ``euler`` take any pytree state (a flat array, or the tuple of ``(1,)`` components
+the analytic plants carry, see :mod:`jaxctrl.plants._state`); ``semi_implicit`` takes the
+component tuple ``(q_1, ..., q_npos, v_1, ...)``.
+"""
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 
 INTEGRATORS = ("rk4", "euler", "semi_implicit", "zoh")
 
 
+def _axpy(x, k, s):
+    return jax.tree.map(lambda a, b: a + s * b, x, k)
+
+
 def euler(f, p, x, u, d, dt):
-    return x + dt * f(p, x, u, d)
+    return _axpy(x, f(p, x, u, d), dt)
 
 
 def rk4(f, p, x, u, d, dt):
     k1 = f(p, x, u, d)
-    k2 = f(p, x + 0.5 * dt * k1, u, d)
-    k3 = f(p, x + 0.5 * dt * k2, u, d)
-    k4 = f(p, x + dt * k3, u, d)
-    return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    k2 = f(p, _axpy(x, k1, 0.5 * dt), u, d)
+    k3 = f(p, _axpy(x, k2, 0.5 * dt), u, d)
+    k4 = f(p, _axpy(x, k3, dt), u, d)
+    return jax.tree.map(lambda x_, a, b, c, e: x_ + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + e), x, k1, k2, k3, k4)
 
 
 def semi_implicit(f, p, x, u, d, dt, n_pos):
-    """Symplectic Euler for mechanical states ``x = [q, v]`` with ``qdot = v``."""
-    xdot = f(p, x, u, d)
-    v = x[n_pos:] + dt * xdot[n_pos:]
-    q = x[:n_pos] + dt * v
-    return jnp.concatenate([q, v])
+    """Symplectic Euler for mechanical states ``x = (q..., v...)`` with ``qdot = v``."""
+    return semi_implicit_from(x, f(p, x, u, d), dt, n_pos)
+
+
+def semi_implicit_from(x, xdot, dt, n_pos):
+    """The symplectic Euler step given the vector field ``xdot`` at ``x`` (component tuples)."""
+    v = tuple(a + dt * b for a, b in zip(x[n_pos:], xdot[n_pos:]))
+    q = tuple(a + dt * b for a, b in zip(x[:n_pos], v))
+    return q + v
+
+
+def matvec(A, xs):
+    """``A @ x`` for a component tuple ``xs``: a tuple of ``(1,)`` rows (unrolled sums)."""
+    n = len(xs)
+    return tuple(sum(A[i, j] * xs[j] for j in range(n)) for i in range(A.shape[0]))
 
 
 def zoh(A, B, dt):

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 from jaxctrl import _surrogate as sg
 from jaxctrl._types import Plant
 from jaxctrl.plants import _integrators as integ
-from jaxctrl.plants._state import componentwise
+from jaxctrl.plants import _state as _st
 
 
 def _f(x):
@@ -55,6 +55,7 @@ def ode_plant(
     friction=None,
     gradient: str = "exact",
     gradient_width: float = 0.1,
+    components: bool = False,
 ) -> Plant:
     """Build a plant from continuous dynamics ``xdot = f(params, x, u, d)``.
 
@@ -69,6 +70,15 @@ def ode_plant(
         ``x = [q, v]`` with inertia ``M``: adds dry friction by :func:`stick_slip` after each
         step (``f`` is then the smooth part, without dry friction).
       gradient, gradient_width: surrogate for the stick decision (see :func:`stick_slip`).
+      components: ``f`` and ``observe`` take the state as a tuple of ``n`` arrays of shape
+        ``(1,)`` (``x[0]``, ``x[1]``, ...) and ``f`` returns such a tuple; read inputs as
+        ``u[0:1]``. The plant carries its state that way in any case (see
+        :mod:`jaxctrl.plants._state`); writing ``f`` on components avoids the stacking and
+        slicing of a flat vector at every stage, which lets XLA fuse an unrolled loop into one
+        kernel (the built-in plants are written so; several times faster under ``vmap``).
+
+    The returned plant's state is the component tuple; ``plant.ode`` takes and returns flat
+    ``(n,)`` arrays and ``plant.observe`` takes either.
     """
     if integrator not in integ.INTEGRATORS:
         raise ValueError(f"plant {kind!r}: integrator must be one of {integ.INTEGRATORS}, got {integrator!r}")
@@ -76,9 +86,25 @@ def ode_plant(
         raise ValueError(f"plant {kind!r}: semi_implicit needs a mechanical state [q, v]; use rk4 or euler")
     if integrator == "zoh" and linear is None:
         raise ValueError(f"plant {kind!r} is not linear: the exact 'zoh' integrator needs an LTI plant")
+    if components:
+        fc = f
+
+        def obs(p, xs):  # the state, or a flat (n,) vector (linearisation)
+            return observe(p, xs if isinstance(xs, tuple) else _st.split(xs))
+
+    else:
+
+        def fc(p, xs, u, d):
+            return _st.split(f(p, _st.join(xs), u, d))
+
+        def obs(p, xs):
+            return observe(p, _st.join(xs) if isinstance(xs, tuple) else xs)
+
+    def ode(p, x, u, d):
+        return _st.join(fc(p, _st.split(x), u, d))
 
     def init(p):
-        return _f(p["x0"])
+        return _st.split(_f(p["x0"]))
 
     if integrator == "zoh":
 
@@ -89,46 +115,47 @@ def ode_plant(
 
         def step(p, x, u, d, dt):
             del dt
-            return p["_Ad"] @ x + p["_Bd"] @ (u + d)
+            return _st.axpy(integ.matvec(p["_Ad"], x), integ.matvec(p["_Bd"], _st.split(u + d)), 1.0)
 
     else:
         prepare = Plant._field_defaults["prepare"]
 
         def step(p, x, u, d, dt):
             if integrator == "rk4":
-                return integ.rk4(f, p, x, u, d, dt)
+                return integ.rk4(fc, p, x, u, d, dt)
             if integrator == "euler":
-                return integ.euler(f, p, x, u, d, dt)
-            return integ.semi_implicit(f, p, x, u, d, dt, n_pos)
+                return integ.euler(fc, p, x, u, d, dt)
+            return integ.semi_implicit(fc, p, x, u, d, dt, n_pos)
 
     if friction is not None:
         sg.check(gradient, f"plant {kind!r}")
         smooth_step = step
 
         def step(p, x, u, d, dt):
-            M, fc, fs = friction(p)
-            k1 = f(p, x, u, d)  # the applied force below; reused as the integrator's first stage
+            M, fc_, fs = friction(p)
+            k1 = fc(p, x, u, d)  # the applied force below; reused as the integrator's first stage
             if integrator == "rk4":
-                k2 = f(p, x + 0.5 * dt * k1, u, d)
-                k3 = f(p, x + 0.5 * dt * k2, u, d)
-                k4 = f(p, x + dt * k3, u, d)
-                x_new = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+                k2 = fc(p, _st.axpy(x, k1, 0.5 * dt), u, d)
+                k3 = fc(p, _st.axpy(x, k2, 0.5 * dt), u, d)
+                k4 = fc(p, _st.axpy(x, k3, dt), u, d)
+                x_new = tuple(a + (dt / 6.0) * (b + 2.0 * c + 2.0 * e + g) for a, b, c, e, g in zip(x, k1, k2, k3, k4))
             elif integrator == "euler":
-                x_new = x + dt * k1
+                x_new = _st.axpy(x, k1, dt)
             elif integrator == "semi_implicit":
-                v = x[n_pos:] + dt * k1[n_pos:]
-                x_new = jnp.concatenate([x[:n_pos] + dt * v, v])
+                x_new = integ.semi_implicit_from(x, k1, dt, n_pos)
             else:
                 x_new = smooth_step(p, x, u, d, dt)
-            return stick_slip(x, x_new, k1[1] * M, M, fc, fs, dt, gradient, gradient_width)
+            return stick_slip(x, x_new, k1[1] * M, M, fc_, fs, dt, gradient, gradient_width)
 
     lin = None if linear is None else (lambda p: (*linear(p), jnp.zeros(())))
-    return componentwise(Plant(init, step, observe, params, nu, ny, kind, prepare, lin, f))
+    return Plant(init, step, obs, params, nu, ny, kind, prepare, lin, ode)
 
 
 def stick_slip(x, x_new, force, M, coulomb, static, dt, gradient="exact", gradient_width=0.1):
-    """Dry friction over one step of a 1-DOF mechanical state ``x = [q, v]``; returns ``[q, v]``.
+    """Dry friction over one step of a 1-DOF mechanical state ``x = [q, v]``; returns ``(q, v)``.
 
+    ``x`` and ``x_new`` may be ``(2,)`` arrays or ``(q, v)`` component tuples; the result is a
+    tuple of components of the same shape as ``x[0]``.
     ``x_new`` is the step without dry friction (any integrator), ``force`` the applied
     generalised force at the start of the step without dry friction (inputs, springs, gravity,
     viscous: ``M`` times the smooth acceleration). A velocity-stepping (Karnopp-style) rule that
@@ -175,13 +202,15 @@ def stick_slip(x, x_new, force, M, coulomb, static, dt, gradient="exact", gradie
         keep = (can_stick & (jnp.abs(force) <= fs)) | (stop & ~rev_ok)
         qn = jnp.where(keep, q_stop, jnp.where(cross, q_rev, q_slide))
         vn = jnp.where(keep, jnp.zeros_like(v), jnp.where(cross, v_rev, v_slide))
-        return jnp.stack([jnp.where(active, qn, q1), jnp.where(active, vn, v1)])
+        return jnp.where(active, qn, q1), jnp.where(active, vn, v1)
     z = jnp.zeros_like(v)
-    hold_state = jnp.stack([q_stop, z])
-    raw = jnp.stack([jnp.where(cross, q_rev, q_slide), jnp.where(cross, v_rev, v_slide)])
-    slip_state = jnp.where(~stop | rev_ok, raw, hold_state)
-    margin = jnp.where(can_stick, fs - jnp.abs(force), -jnp.inf)
+    # (q, v) stacked on a last axis, so the per-component flags broadcast over it.
+    hold_state = jnp.stack([q_stop, z], axis=-1)
+    raw = jnp.stack([jnp.where(cross, q_rev, q_slide), jnp.where(cross, v_rev, v_slide)], axis=-1)
+    slip_state = jnp.where((~stop | rev_ok)[..., None], raw, hold_state)
+    margin = jnp.where(can_stick, fs - jnp.abs(force), -jnp.inf)[..., None]
     w = gradient_width * sg.positive_scale(fs)
+    w = w[..., None] if jnp.ndim(w) else w
 
     def exact(margin, hold, slip, raw, w):
         return jnp.where(margin >= 0, hold, slip)
@@ -194,7 +223,12 @@ def stick_slip(x, x_new, force, M, coulomb, static, dt, gradient="exact", gradie
         return raw
 
     out = sg.surrogate(exact, smooth, straight, gradient)(margin, hold_state, slip_state, raw, w)
-    return jnp.where(active, out, x_new)
+    return jnp.where(active, out[..., 0], q1), jnp.where(active, out[..., 1], v1)
+
+
+def _first(p, x):
+    """Output the first state component."""
+    return x[0]
 
 
 def first_order(a=-1.0, b=1.0, x0=0.0, integrator="rk4") -> Plant:
@@ -204,10 +238,12 @@ def first_order(a=-1.0, b=1.0, x0=0.0, integrator="rk4") -> Plant:
         return (jnp.reshape(p["a"], (1, 1)), jnp.reshape(p["b"], (1, 1)), jnp.ones((1, 1)), jnp.zeros((1, 1)))
 
     def f(p, x, u, d):
-        return p["a"] * x + p["b"] * (u + d)
+        return (p["a"] * x[0] + p["b"] * (u[0:1] + d[0:1]),)
 
     params = {"a": _f(a), "b": _f(b), "x0": jnp.atleast_1d(_f(x0))}
-    return ode_plant(f, lambda p, x: x, params, nu=1, ny=1, kind="first_order", integrator=integrator, linear=linear)
+    return ode_plant(
+        f, _first, params, nu=1, ny=1, kind="first_order", integrator=integrator, linear=linear, components=True
+    )
 
 
 def _friction_params(params, coulomb, static, friction):
@@ -234,12 +270,12 @@ def _second_order(kind, params, coeffs, integrator, friction=False, gradient="ex
 
     def f(p, x, u, d):
         m, b, k = coeffs(p)
-        return jnp.stack([x[1], (u[0] + d[0] - b * x[1] - k * x[0]) / m])
+        return x[1], (u[0:1] + d[0:1] - b * x[1] - k * x[0]) / m
 
     fr = (lambda p: (coeffs(p)[0], p["coulomb"], p["static"])) if friction else None
     return ode_plant(
         f,
-        lambda p, x: x[:1],
+        _first,
         params,
         nu=1,
         ny=1,
@@ -250,6 +286,7 @@ def _second_order(kind, params, coeffs, integrator, friction=False, gradient="ex
         friction=fr,
         gradient=gradient,
         gradient_width=gradient_width,
+        components=True,
     )
 
 
@@ -324,15 +361,15 @@ def pendulum(
 
     def f(p, x, u, d):
         ml2 = p["m"] * p["l"] ** 2
-        acc = (u[0] + d[0] - p["b"] * x[1] - p["m"] * p["g"] * p["l"] * jnp.sin(x[0])) / ml2
-        return jnp.stack([x[1], acc])
+        acc = (u[0:1] + d[0:1] - p["b"] * x[1] - p["m"] * p["g"] * p["l"] * jnp.sin(x[0])) / ml2
+        return x[1], acc
 
     params = {"m": _f(m), "l": _f(l), "b": _f(b), "g": _f(g), "x0": _f(x0) * jnp.ones(2)}
     params, on = _friction_params(params, coulomb, static, friction)
     fr = (lambda p: (p["m"] * p["l"] ** 2, p["coulomb"], p["static"])) if on else None
     return ode_plant(
         f,
-        lambda p, x: x[:1],
+        _first,
         params,
         nu=1,
         ny=1,
@@ -342,6 +379,7 @@ def pendulum(
         friction=fr,
         gradient=gradient,
         gradient_width=gradient_width,
+        components=True,
     )
 
 
@@ -365,8 +403,8 @@ def single_joint(
     """
 
     def f(p, x, u, d):
-        acc = (u[0] + d[0] - p["damping"] * x[1] - p["gravity_torque"] * jnp.cos(x[0])) / p["inertia"]
-        return jnp.stack([x[1], acc])
+        acc = (u[0:1] + d[0:1] - p["damping"] * x[1] - p["gravity_torque"] * jnp.cos(x[0])) / p["inertia"]
+        return x[1], acc
 
     params = {
         "inertia": _f(inertia),
@@ -378,7 +416,7 @@ def single_joint(
     fr = (lambda p: (p["inertia"], p["coulomb"], p["static"])) if on else None
     return ode_plant(
         f,
-        lambda p, x: x[:1],
+        _first,
         params,
         nu=1,
         ny=1,
@@ -388,6 +426,7 @@ def single_joint(
         friction=fr,
         gradient=gradient,
         gradient_width=gradient_width,
+        components=True,
     )
 
 
@@ -402,11 +441,13 @@ def cart_slope(m=1000.0, drag=50.0, slope=0.0, g=9.81, x0=(0.0, 0.0), integrator
     """
 
     def f(p, x, u, d):
-        acc = (u[0] + d[0] - p["drag"] * x[1] - p["m"] * p["g"] * jnp.sin(p["slope"])) / p["m"]
-        return jnp.stack([x[1], acc])
+        acc = (u[0:1] + d[0:1] - p["drag"] * x[1] - p["m"] * p["g"] * jnp.sin(p["slope"])) / p["m"]
+        return x[1], acc
 
     params = {"m": _f(m), "drag": _f(drag), "slope": _f(slope), "g": _f(g), "x0": _f(x0) * jnp.ones(2)}
-    return ode_plant(f, lambda p, x: x[1:], params, nu=1, ny=1, kind="cart_slope", integrator=integrator, n_pos=1)
+    return ode_plant(
+        f, lambda p, x: x[1], params, nu=1, ny=1, kind="cart_slope", integrator=integrator, n_pos=1, components=True
+    )
 
 
 def hvac(heat_rate=4.0, cool_rate=8.0, x0=20.0, integrator="rk4") -> Plant:
@@ -416,10 +457,10 @@ def hvac(heat_rate=4.0, cool_rate=8.0, x0=20.0, integrator="rk4") -> Plant:
     """
 
     def f(p, x, u, d):
-        return p["heat_rate"] - p["cool_rate"] * jnp.clip(u, 0.0, 1.0) + d
+        return (p["heat_rate"] - p["cool_rate"] * jnp.clip(u[0:1], 0.0, 1.0) + d[0:1],)
 
     params = {"heat_rate": _f(heat_rate), "cool_rate": _f(cool_rate), "x0": jnp.atleast_1d(_f(x0))}
-    return ode_plant(f, lambda p, x: x, params, nu=1, ny=1, kind="hvac", integrator=integrator)
+    return ode_plant(f, _first, params, nu=1, ny=1, kind="hvac", integrator=integrator, components=True)
 
 
 def unicycle(v0=1.0, x0=(0.0, 1.0, 0.0), integrator="rk4") -> Plant:
@@ -430,7 +471,9 @@ def unicycle(v0=1.0, x0=(0.0, 1.0, 0.0), integrator="rk4") -> Plant:
 
     def f(p, x, u, d):
         h = x[2]
-        return jnp.stack([p["v0"] * jnp.cos(h), p["v0"] * jnp.sin(h), u[0] + d[0]])
+        return p["v0"] * jnp.cos(h), p["v0"] * jnp.sin(h), u[0:1] + d[0:1]
 
     params = {"v0": _f(v0), "x0": _f(x0) * jnp.ones(3)}
-    return ode_plant(f, lambda p, x: x[1:], params, nu=1, ny=2, kind="unicycle", integrator=integrator)
+    return ode_plant(
+        f, lambda p, x: _st.join(x[1:]), params, nu=1, ny=2, kind="unicycle", integrator=integrator, components=True
+    )
