@@ -27,6 +27,11 @@ def rk4(f, p, x, u, d, dt):
     k2 = f(p, _axpy(x, k1, 0.5 * dt), u, d)
     k3 = f(p, _axpy(x, k2, 0.5 * dt), u, d)
     k4 = f(p, _axpy(x, k3, dt), u, d)
+    return rk4_combine(x, k1, k2, k3, k4, dt)
+
+
+def rk4_combine(x, k1, k2, k3, k4, dt):
+    """The RK4 update from its four stages."""
     return jax.tree.map(lambda x_, a, b, c, e: x_ + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + e), x, k1, k2, k3, k4)
 
 
@@ -37,8 +42,8 @@ def semi_implicit(f, p, x, u, d, dt, n_pos):
 
 def semi_implicit_from(x, xdot, dt, n_pos):
     """The symplectic Euler step given the vector field ``xdot`` at ``x`` (component tuples)."""
-    v = tuple(a + dt * b for a, b in zip(x[n_pos:], xdot[n_pos:]))
-    q = tuple(a + dt * b for a, b in zip(x[:n_pos], v))
+    v = tuple(a + dt * b for a, b in zip(x[n_pos:], xdot[n_pos:], strict=True))
+    q = tuple(a + dt * b for a, b in zip(x[:n_pos], v, strict=True))
     return q + v
 
 

@@ -31,4 +31,4 @@ def join(xs) -> jnp.ndarray:
 
 def axpy(x, k, s):
     """``x + s k`` componentwise."""
-    return tuple(a + s * b for a, b in zip(x, k))
+    return tuple(a + s * b for a, b in zip(x, k, strict=True))

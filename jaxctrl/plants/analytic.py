@@ -138,7 +138,7 @@ def ode_plant(
                 k2 = fc(p, _st.axpy(x, k1, 0.5 * dt), u, d)
                 k3 = fc(p, _st.axpy(x, k2, 0.5 * dt), u, d)
                 k4 = fc(p, _st.axpy(x, k3, dt), u, d)
-                x_new = tuple(a + (dt / 6.0) * (b + 2.0 * c + 2.0 * e + g) for a, b, c, e, g in zip(x, k1, k2, k3, k4))
+                x_new = integ.rk4_combine(x, k1, k2, k3, k4, dt)
             elif integrator == "euler":
                 x_new = _st.axpy(x, k1, dt)
             elif integrator == "semi_implicit":
