@@ -245,6 +245,10 @@ def _damping(z, valid, spacing, base=1, points=64, lo=0.15, hi=2.0):
     (finer strides are only needed when an oscillation aliases at the coarse one).
     """
     n = z.shape[0]
+    if base == 1 and n <= points:
+        # Every stride is 1 and the gathered window is the valid part of z itself: one fit on z
+        # (the same sums; three gathers of `points` samples saved per rollout).
+        return _damping_ar2(z, valid, spacing)[:2]
     idx = jnp.arange(n)
     i0 = jnp.argmax(valid)
     i1 = jnp.max(jnp.where(valid, idx, 0))
