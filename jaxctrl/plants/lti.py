@@ -1,6 +1,7 @@
 """Linear time-invariant plants: transfer functions, state space, first order plus dead time.
 
-State is ``{"x": (n,), "w": (nu,), "delay": DelayState}``: ``w`` is the input the plant received
+State is ``{"x": x, "w": (nu,), "delay": DelayState}`` (``x`` a tuple of ``n`` ``(1,)`` components
+for ``n <= COMPONENT_STATES``, else an ``(n,)`` vector): ``w`` is the input the plant received
 on its last step, used for direct feedthrough ``D`` (so ``y_k = C x_k + D w_{k-1}``, which
 avoids an algebraic loop with the controller; exact when ``D = 0``).
 
@@ -12,12 +13,16 @@ traced parameter that sweeps and gradients may change up to that bound.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxctrl import _delay
 from jaxctrl._types import Plant
 from jaxctrl.plants import _integrators as integ
+from jaxctrl.plants import _state as _st
+
+COMPONENT_STATES = 8  # states up to this order are carried as (1,) components
 
 
 def _f(x):
@@ -40,16 +45,26 @@ def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, d
     if integrator not in integ.INTEGRATORS:
         raise ValueError(f"plant {kind!r}: integrator must be one of {integ.INTEGRATORS}, got {integrator!r}")
 
+    # Small states are carried as (1,) components (see jaxctrl.plants._state: one fused kernel
+    # per unrolled block under vmap); large ones as a flat vector with matrix products.
+    comp = n <= COMPONENT_STATES
+
+    def mv(M, x):
+        return integ.matvec(M, x) if comp else M @ x
+
+    def vec(w):
+        return _st.split(w) if comp else w
+
     def init(p):
         x0 = _f(p["x0"])
-        s = {"x": x0, "w": jnp.zeros((nu,), x0.dtype)}
+        s = {"x": _st.split(x0) if comp else x0, "w": jnp.zeros((nu,), x0.dtype)}
         if has_delay:
             s["delay"] = _delay.init(jnp.zeros((nu,), x0.dtype), length)
         return s
 
     def f(p, x, w, _):
         A, B, _, _ = linear(p)
-        return A @ x + B @ w
+        return jax.tree.map(jnp.add, mv(A, x), mv(B, vec(w)))
 
     if integrator == "zoh" and not discrete:
 
@@ -69,9 +84,9 @@ def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, d
         x = s["x"]
         if discrete:
             A, B, _, _ = linear(p)
-            x = A @ x + B @ w
+            x = jax.tree.map(jnp.add, mv(A, x), mv(B, vec(w)))
         elif integrator == "zoh":
-            x = p["_Ad"] @ x + p["_Bd"] @ w
+            x = jax.tree.map(jnp.add, mv(p["_Ad"], x), mv(p["_Bd"], vec(w)))
         elif integrator == "euler":
             x = integ.euler(f, p, x, w, None, dt_)
         else:
@@ -80,6 +95,8 @@ def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, d
 
     def observe(p, s):
         _, _, C, D = linear(p)
+        if comp:
+            return _st.join(jax.tree.map(jnp.add, mv(C, s["x"]), mv(D, vec(s["w"]))))
         return C @ s["x"] + D @ s["w"]
 
     def lin(p):

@@ -164,6 +164,7 @@ class ChunkRunner:
         point = _point_function(task, spec, metric_samples, unroll)
         shape, n_grid, n_points = spec.shape, len(spec.grid_axes), spec.n_points
         has_samples = bool(spec.sampled_axes)
+        scen_mean = any(a.reduce == "mean" for a in spec.scenario_axes)
         self._per = None
 
         def body(per, start, base, gtabs, stab, stabs):
@@ -177,7 +178,9 @@ class ChunkRunner:
             coords = coords[::-1]
             gvals = tuple(tab[c] for tab, c in zip(gtabs, coords[:n_grid], strict=True))
             svals = tuple(col[coords[-1]] for col in stab) if has_samples else ()
-            return jax.vmap(point, in_axes=(None, 0, 0, None))(base, gvals, svals, stabs)
+            out = jax.vmap(point, in_axes=(None, 0, 0, None))(base, gvals, svals, stabs)
+            # The store's integer dtypes on the device: fewer bytes to copy back.
+            return {k: v.astype(_dtype_of(k, scen_mean)) if _dtype_of(k, scen_mean) else v for k, v in out.items()}
 
         self._body = body
         leaf_dtype = lambda a: jnp.result_type(task.get(task.params, a.path))  # noqa: E731
