@@ -561,6 +561,24 @@ def test_sampled_sweep_dataset(tmp_path):
     assert stability_map(ds, path=tmp_path / "samples.png").is_file()
 
 
+def test_unswept_parameters_compiled_in_give_the_same_data(tmp_path, monkeypatch):
+    """Small unswept leaves are compile-time constants (XLA folds them); the data equal a run
+    that passes every leaf as an argument, to float32 rounding."""
+    import importlib
+
+    run_mod = importlib.import_module("jaxctrl.sweep._run")
+    task = _cheap(tmp_path)
+    axes = [{"path": "controller.kp", "lin": [-6.0, 8.0], "n": 9}, {"path": "controller.ki", "log": [0.1, 4.0], "n": 5}]
+    folded = sweep(task, axes, progress=False, variables=["ise", "overshoot"])
+    monkeypatch.setattr(run_mod, "CONSTANT_LEAF_SIZE", -1)
+    passed = sweep(task, axes, progress=False, variables=["ise", "overshoot"])
+    np.testing.assert_array_equal(folded.stable.values, passed.stable.values)
+    np.testing.assert_array_equal(folded.classification.values, passed.classification.values)
+    assert folded.stable.values.any() and not folded.stable.values.all()
+    for v in ("ise", "overshoot"):
+        np.testing.assert_allclose(folded[v].values, passed[v].values, rtol=1e-5, atol=1e-6, equal_nan=True)
+
+
 def test_multi_output_loop_has_a_channel_dimension(tmp_path):
     """Two decoupled channels x_i' = -a_i x_i + u_i under PI: channel 0 is stable iff kp[0] > -1."""
     text = """
