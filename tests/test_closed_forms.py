@@ -257,3 +257,44 @@ def test_pendulum_small_angle_period():
     # Energy is conserved by RK4 to high accuracy over 4 s.
     w = np.asarray(tr.y)  # only theta observed; check amplitude instead
     assert abs(np.max(th) - 0.05) < 1e-5 and w.shape[1] == 1
+
+
+def test_array_vector_field_equals_the_component_form(x64):
+    """A user plant written on flat (n,) vectors (ode_plant's default) runs the same loop as the
+    built-in plant written on (1,) components; plant.ode takes and returns flat vectors."""
+    m, b, k = 1.0, 0.4, 4.0
+
+    def f(p, x, u, d):
+        return jnp.stack([x[1], (u[0] + d[0] - p["b"] * x[1] - p["k"] * x[0]) / p["m"]])
+
+    params = {"m": jnp.asarray(m), "b": jnp.asarray(b), "k": jnp.asarray(k), "x0": jnp.zeros(2)}
+    user = jc.plants.ode_plant(f, lambda p, x: x[:1], params, nu=1, ny=1, kind="user_msd", n_pos=1)
+    builtin = jc.plants.mass_spring_damper(m, b, k)
+    ctrl = jc.controllers.pid(kp=20.0, ki=5.0, kd=2.0)
+    ref = jc.signals.step(1.0)
+    a = run(user, ctrl, ref, 3000, 1e-3)
+    c = run(builtin, ctrl, ref, 3000, 1e-3)
+    np.testing.assert_allclose(np.asarray(a.trajectory.y), np.asarray(c.trajectory.y), rtol=0, atol=1e-12)
+    assert float(a.metrics["ise"]) == pytest.approx(float(c.metrics["ise"]), rel=1e-12)
+    x = jnp.array([0.3, -0.2])
+    u = jnp.array([1.5])
+    np.testing.assert_allclose(user.ode(params, x, u, jnp.zeros(1)), builtin.ode(builtin.params, x, u, jnp.zeros(1)))
+    assert builtin.ode(builtin.params, x, u, jnp.zeros(1)).shape == (2,)
+    assert builtin.observe(builtin.params, x).shape == (1,)  # a flat state is accepted too
+
+
+def test_lti_component_and_vector_states_agree(x64, monkeypatch):
+    """Small LTI states are carried as components, large ones as a vector: the same loop."""
+    from jaxctrl.plants import lti
+
+    ctrl = jc.controllers.pi(kp=0.8, ki=0.4)
+    ref = jc.signals.step(1.0)
+    outs = []
+    for limit in (8, 0):
+        monkeypatch.setattr(lti, "COMPONENT_STATES", limit)
+        for integ in ("rk4", "zoh"):
+            plant = jc.plants.transfer_function([1.0], [1.0, 3.0, 3.0, 1.0], integrator=integ)
+            outs.append(np.asarray(run(plant, ctrl, ref, 4000, 1e-3, record="trajectory").trajectory.y))
+    np.testing.assert_allclose(outs[0], outs[2], atol=1e-12)
+    np.testing.assert_allclose(outs[1], outs[3], atol=1e-12)
+    np.testing.assert_allclose(outs[0], outs[1], atol=1e-6)
