@@ -295,7 +295,8 @@ def rollout(
       record: ``"metrics"`` (streaming, O(1) memory in ``steps``), ``"trajectory"`` or ``"both"``.
       metric_samples: decimated points kept for the time-domain metrics in ``"metrics"`` mode.
       blowup: guard on ``|y|``; past it the state freezes and the run is marked unstable.
-      unroll: ``lax.scan`` unroll of the physics loop (a speed knob on accelerators).
+      unroll: ``lax.scan`` unroll of the physics loop (a speed knob on accelerators: 16 on GPUs;
+        keep 1 on CPUs, where XLA may recompute an unrolled block once per output).
       metrics: names of the metrics to return (default all, :data:`jaxctrl.metrics.METRIC_NAMES`);
         the work of the others is pruned from the compiled loop, which matters in large sweeps.
 
