@@ -170,8 +170,9 @@ class ChunkRunner:
         self._per = None
 
         # Parameters the sweep does not vary are compile-time constants when small (XLA folds
-        # them: a filter time of 0, infinite output limits, unit weights cost nothing; about
-        # 1.7x on a PID loop); large leaves (MJX model arrays, tables) stay arguments.
+        # them: a filter time of 0, infinite output limits, unit weights cost nothing; 1.6x for
+        # the PID benchmark's chunk on a CPU); large leaves (MJX model arrays, tables) stay
+        # arguments.
         leaves, treedef = jax.tree.flatten(task.params)
         small = [int(np.size(v)) <= CONSTANT_LEAF_SIZE for v in leaves]
         consts = [np.asarray(v) if sm else None for v, sm in zip(leaves, small, strict=True)]
