@@ -258,21 +258,10 @@ def _friction_params(params, coulomb, static, friction):
     return params, on
 
 
-def _second_order(kind, params, coeffs, integrator, friction=False, gradient="exact", gradient_width=0.1) -> Plant:
-    """``m x'' + b x' + k x = u + d`` with ``(m, b, k) = coeffs(params)``; output ``x``."""
-
-    def linear(p):
-        m, b, k = coeffs(p)
-        A = jnp.array([[0.0, 1.0], [0.0, 0.0]]) + jnp.array([[0.0, 0.0], [-1.0, 0.0]]) * k / m
-        A = A + jnp.array([[0.0, 0.0], [0.0, -1.0]]) * b / m
-        B = jnp.array([[0.0], [1.0]]) / m
-        return A, B, jnp.array([[1.0, 0.0]]), jnp.zeros((1, 1))
-
-    def f(p, x, u, d):
-        m, b, k = coeffs(p)
-        return x[1], (u[0:1] + d[0:1] - b * x[1] - k * x[0]) / m
-
-    fr = (lambda p: (coeffs(p)[0], p["coulomb"], p["static"])) if friction else None
+def _joint(kind, f, params, inertia, integrator, friction, gradient, gradient_width, linear=None) -> Plant:
+    """A one-degree-of-freedom mechanical plant ``x = (q, v)``, output ``q``, with ``inertia(p)``
+    for dry friction (when ``friction``)."""
+    fr = (lambda p: (inertia(p), p["coulomb"], p["static"])) if friction else None
     return ode_plant(
         f,
         _first,
@@ -288,6 +277,23 @@ def _second_order(kind, params, coeffs, integrator, friction=False, gradient="ex
         gradient_width=gradient_width,
         components=True,
     )
+
+
+def _second_order(kind, params, coeffs, integrator, friction=False, gradient="exact", gradient_width=0.1) -> Plant:
+    """``m x'' + b x' + k x = u + d`` with ``(m, b, k) = coeffs(params)``; output ``x``."""
+
+    def linear(p):
+        m, b, k = coeffs(p)
+        A = jnp.array([[0.0, 1.0], [0.0, 0.0]]) + jnp.array([[0.0, 0.0], [-1.0, 0.0]]) * k / m
+        A = A + jnp.array([[0.0, 0.0], [0.0, -1.0]]) * b / m
+        B = jnp.array([[0.0], [1.0]]) / m
+        return A, B, jnp.array([[1.0, 0.0]]), jnp.zeros((1, 1))
+
+    def f(p, x, u, d):
+        m, b, k = coeffs(p)
+        return x[1], (u[0:1] + d[0:1] - b * x[1] - k * x[0]) / m
+
+    return _joint(kind, f, params, lambda p: coeffs(p)[0], integrator, friction, gradient, gradient_width, linear)
 
 
 _FRICTION_DOC = """
@@ -366,21 +372,7 @@ def pendulum(
 
     params = {"m": _f(m), "l": _f(l), "b": _f(b), "g": _f(g), "x0": _f(x0) * jnp.ones(2)}
     params, on = _friction_params(params, coulomb, static, friction)
-    fr = (lambda p: (p["m"] * p["l"] ** 2, p["coulomb"], p["static"])) if on else None
-    return ode_plant(
-        f,
-        _first,
-        params,
-        nu=1,
-        ny=1,
-        kind="pendulum",
-        integrator=integrator,
-        n_pos=1,
-        friction=fr,
-        gradient=gradient,
-        gradient_width=gradient_width,
-        components=True,
-    )
+    return _joint("pendulum", f, params, lambda p: p["m"] * p["l"] ** 2, integrator, on, gradient, gradient_width)
 
 
 def single_joint(
@@ -413,21 +405,7 @@ def single_joint(
         "x0": _f(x0) * jnp.ones(2),
     }
     params, on = _friction_params(params, coulomb, static, friction)
-    fr = (lambda p: (p["inertia"], p["coulomb"], p["static"])) if on else None
-    return ode_plant(
-        f,
-        _first,
-        params,
-        nu=1,
-        ny=1,
-        kind="single_joint",
-        integrator=integrator,
-        n_pos=1,
-        friction=fr,
-        gradient=gradient,
-        gradient_width=gradient_width,
-        components=True,
-    )
+    return _joint("single_joint", f, params, lambda p: p["inertia"], integrator, on, gradient, gradient_width)
 
 
 pendulum.__doc__ += _FRICTION_DOC
