@@ -242,3 +242,47 @@ def test_metric_selection():
         np.testing.assert_array_equal(np.asarray(some[k]), np.asarray(full[k]))
     with pytest.raises(ValueError, match="unknown metrics"):
         task.run(metrics=("isee",))
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: jc.plants.mass_spring_damper(m=1.0, b=10.0, k=1e4),
+        lambda: jc.plants.mass_spring_damper(m=1.0, b=10.0, k=1e4, coulomb=0.5, static=0.8),
+        lambda: jc.plants.pendulum(),
+        lambda: jc.plants.transfer_function([1.0], [1.0, 3.0, 3.0, 1.0]),
+    ],
+    ids=["msd", "msd_friction", "pendulum", "tf3"],
+)
+def test_vmapped_siso_loop_keeps_one_shape(make):
+    """Under vmap every batched value inside the time loop of a SISO loop is (batch, 1): the state
+    is carried as (1,) components, so XLA can fuse an unrolled block into one kernel (a stacked
+    (batch, n) state was 10x slower on a GPU). Reductions over the size-1 channel axis fold away."""
+    from jax.extend import core as jcore
+
+    n = 37
+    plant = make()
+    system = jc.closed_loop(plant, jc.controllers.pid(kp=3.0, ki=1.0, kd=0.2))
+    ref = jc.signals.step(1.0)
+    params = jc.default_params(system, ref)
+
+    def ise(kp):
+        p = {**params, "controller": {**params["controller"], "kp": kp}}
+        return jc.rollout(system, p, ref, steps=64, dt=1e-3, metric_samples=16, unroll=4).metrics["ise"]
+
+    found = set()
+
+    def walk(jaxpr, inside):
+        for eqn in jaxpr.eqns:
+            for v in eqn.params.values():
+                if isinstance(v, jcore.ClosedJaxpr | jcore.Jaxpr):
+                    walk(v.jaxpr if isinstance(v, jcore.ClosedJaxpr) else v, inside or eqn.primitive.name == "scan")
+            if inside:
+                for v in eqn.outvars:
+                    shape = getattr(v.aval, "shape", ())
+                    if shape and shape[0] == n and shape != (n, 1):
+                        found.add((eqn.primitive.name, shape))
+
+    walk(jax.make_jaxpr(jax.vmap(ise))(jnp.linspace(1.0, 5.0, n)).jaxpr, False)
+    assert {name for name, _ in found} <= {"reduce_and", "reduce_sum", "reduce_or"}, found
+    assert {shape for _, shape in found} <= {(n,)}, found
