@@ -14,6 +14,22 @@ def _plt():
     return plt
 
 
+def _save(fig, path):
+    """Write ``fig`` to ``path`` as a PNG (closing it) and return the path; without a path,
+    return the figure."""
+    if path is None:
+        return fig
+    fig.savefig(path, dpi=120)
+    _plt().close(fig)
+    return path
+
+
+def _finish(fig, path):
+    """Lay the figure out, then :func:`_save` it."""
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def step_response(traj, metrics=None, title="", path=None):
     """Output and reference over time, with the input below; rise/settling marked if given.
 
@@ -62,9 +78,4 @@ def step_response(traj, metrics=None, title="", path=None):
     ax2.set_ylabel("u")
     ax2.grid(alpha=0.3)
     ax1.set_title(title)
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return path
-    return fig
+    return _finish(fig, path)

@@ -11,24 +11,7 @@ import math
 import numpy as np
 
 from jaxctrl import analysis as A
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _finish(fig, path, plt):
-    fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return path
-    return fig
+from jaxctrl.plot import _finish, _plt
 
 
 def _fmt(x):
@@ -123,7 +106,7 @@ def root_locus(
     ax.set_title((title + "\n" if title else "") + f"root locus over {vary}{delay}", fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left", fontsize=8)
-    return _finish(fig, path, plt)
+    return _finish(fig, path)
 
 
 def bode(loop: A.Loop, path=None, *, title: str = ""):
@@ -193,7 +176,7 @@ def bode(loop: A.Loop, path=None, *, title: str = ""):
     a1.set_title(
         (title + "\n" if title else "") + f"Bode plot of L(s) = C(s) G(s){delay}; Ms = {_fmt(m.ms)}", fontsize=10
     )
-    return _finish(fig, path, plt)
+    return _finish(fig, path)
 
 
 def nyquist(loop: A.Loop, path=None, *, title: str = ""):
@@ -271,7 +254,7 @@ def nyquist(loop: A.Loop, path=None, *, title: str = ""):
     ax.legend(loc="upper right", fontsize=7)
     delay = f", dead time {loop.delay:g} s (exact)" if loop.delay > 0 else ""
     ax.set_title((title + "\n" if title else "") + f"Nyquist plot{delay}", fontsize=10)
-    return _finish(fig, path, plt)
+    return _finish(fig, path)
 
 
 # ------------------------------------------------------------------------------------------
@@ -402,7 +385,7 @@ def phase_portrait(
     if highlight is not None:
         ax.legend(loc="upper right", fontsize=8)
     if own:
-        return _finish(fig, path, plt)
+        return _finish(fig, path)
     return ax
 
 
@@ -489,7 +472,7 @@ def spring_gallery(path=None):
         fontsize=11,
         va="center",
     )
-    return _finish(fig, path, plt)
+    return _finish(fig, path)
 
 
 def pendulum_gallery(path=None, *, b: float = 0.5):
@@ -512,7 +495,7 @@ def pendulum_gallery(path=None, *, b: float = 0.5):
             title=f"pendulum, b = {bb:g}",
             density=1.3,
         )
-    return _finish(fig, path, plt)
+    return _finish(fig, path)
 
 
 def _open_field(plant):

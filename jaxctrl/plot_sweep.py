@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxctrl.metrics import CLASSES
+from jaxctrl.plot import _plt, _save
 
 COLORS = {
     "overdamped": "#4c72b0",
@@ -29,15 +30,6 @@ COLORS = {
     "unstable": "#c44e52",
 }
 NOT_COMPUTED = "#ffffff"
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _manifest(ds) -> dict:
@@ -392,11 +384,7 @@ def stability_map(ds, x=None, y=None, at=None, metric=None, path=None, task=None
             sub_t = ", ".join(n2 + ([f"contours: {metric}"] if metric in ds else []) + notes)
             ax.set_title(title + ("\n" + sub_t if sub_t else ""), fontsize=10)
             fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return path
-    return fig
+    return _save(fig, path)
 
 
 def _scatter(plt, ds, x, y, metric, task, title):

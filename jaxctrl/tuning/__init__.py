@@ -1,55 +1,6 @@
 """Tuning: classical rules and the experiments behind them (:mod:`jaxctrl.tuning.rules`)."""
 
-from jaxctrl.tuning.rules import (
-    FORMS,
-    RULES_CLOSED,
-    RULES_OPEN,
-    Gains,
-    ReactionCurve,
-    Ultimate,
-    amigo,
-    cohen_coon,
-    describing_function_error,
-    oscillation_stats,
-    p_only,
-    reaction_curve,
-    relay_test,
-    rules_closed,
-    rules_open,
-    series,
-    simc,
-    standard,
-    step_test,
-    step_test_analytic,
-    ultimate_analytic,
-    ultimate_simulation,
-    ziegler_nichols_closed,
-    ziegler_nichols_open,
-)
+from jaxctrl.tuning import rules as _rules
+from jaxctrl.tuning.rules import *  # noqa: F403 - the public names are rules.__all__
 
-__all__ = [
-    "FORMS",
-    "RULES_CLOSED",
-    "RULES_OPEN",
-    "Gains",
-    "ReactionCurve",
-    "Ultimate",
-    "amigo",
-    "cohen_coon",
-    "describing_function_error",
-    "oscillation_stats",
-    "p_only",
-    "reaction_curve",
-    "relay_test",
-    "rules_closed",
-    "rules_open",
-    "series",
-    "simc",
-    "standard",
-    "step_test",
-    "step_test_analytic",
-    "ultimate_analytic",
-    "ultimate_simulation",
-    "ziegler_nichols_closed",
-    "ziegler_nichols_open",
-]
+__all__ = list(_rules.__all__)
