@@ -189,7 +189,22 @@ def pd_gravity(
     With an exact model the steady state of a set-point is exact (the lecture's PD offset
     ``kp e = g(q)`` disappears); with ``model_payload`` wrong, ``kp e_ss = g(q) - g~(q)``.
     """
-    kind = "pd_gravity"
+    return _pd_plus_model(
+        plant,
+        "pd_gravity",
+        kp,
+        kd,
+        model_payload,
+        model_payload_com,
+        u_min,
+        u_max,
+        lambda arm, model, q, r, rd, rdd: arm.gravity_torque(model, q),
+    )
+
+
+def _pd_plus_model(plant, kind, kp, kd, model_payload, model_payload_com, u_min, u_max, model_torque) -> Controller:
+    """Stateless joint PD plus a torque from the controller's model:
+    ``tau = kp e + kd de + model_torque(arm, model, q, r, rd, rdd)``, clipped to the limits."""
     arm = _torque_arm(plant, kind)
     n = arm.nq
     params = {
@@ -204,9 +219,9 @@ def pd_gravity(
 
     def update(p, s, ref, y, h):
         q, qd = arm.split(y)
-        r, rd, _ = _joint_ref(kind, arm, ref)
-        g = arm.gravity_torque(controller_model(arm, p), q)
-        u = _vec(p, "kp", n) * (r - q) + _vec(p, "kd", n) * (rd - qd) + g
+        r, rd, rdd = _joint_ref(kind, arm, ref)
+        tau = model_torque(arm, controller_model(arm, p), q, r, rd, rdd)
+        u = _vec(p, "kp", n) * (r - q) + _vec(p, "kd", n) * (rd - qd) + tau
         return _clip(p, u), s
 
     return Controller(init, update, params, kind)
@@ -274,27 +289,14 @@ def feedforward_torque(
     ``tau = M~(q_d) qdd_d + h~(q_d, qd_d) + kp e + kd de``. With ``kp = kd = 0`` it is pure
     feedforward: exact only with an exact model and no initial error; otherwise it drifts.
     """
-    kind = "feedforward_torque"
-    arm = _torque_arm(plant, kind)
-    n = arm.nq
-    params = {
-        "kp": _f(kp),
-        "kd": _f(kd),
-        **_model_params(arm, model_payload, model_payload_com),
-        **_limits(arm, u_min, u_max),
-    }
 
-    def init(p, y0):
-        return ()
+    def model_torque(arm, model, q, r, rd, rdd):
+        M, bias = arm.dynamics(model, r, rd)
+        return M @ rdd + bias
 
-    def update(p, s, ref, y, h):
-        q, qd = arm.split(y)
-        r, rd, rdd = _joint_ref(kind, arm, ref)
-        M, bias = arm.dynamics(controller_model(arm, p), r, rd)
-        u = M @ rdd + bias + _vec(p, "kp", n) * (r - q) + _vec(p, "kd", n) * (rd - qd)
-        return _clip(p, u), s
-
-    return Controller(init, update, params, kind)
+    return _pd_plus_model(
+        plant, "feedforward_torque", kp, kd, model_payload, model_payload_com, u_min, u_max, model_torque
+    )
 
 
 # ------------------------------------------------------------------------------------ task space
