@@ -362,7 +362,7 @@ def rollout(
         y_new = plant.observe(pp_t, x_new)
         # (1,), like the (1,) signals of a SISO loop: every value in the loop keeps one shape and
         # XLA fuses an unrolled block into one kernel (a () flag splits it; see plants._state).
-        bad = ~jnp.all(jnp.abs(y_new) <= blowup, keepdims=True).reshape((1,)) | ms.diverged  # also true for NaN
+        bad = ~jnp.all(jnp.abs(y_new) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
         x_new = jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), x, x_new)
         y_new = jnp.where(bad, y, y_new)
         ms = M.update_state(cfg, ms, j, y[:nr], r, u, bad)

@@ -2,7 +2,8 @@
 
 ``rk4`` and ``euler`` take any pytree state (a flat array, or the tuple of ``(1,)`` components
 the analytic plants carry, see :mod:`jaxctrl.plants._state`); ``semi_implicit`` takes the
-component tuple ``(q_1, ..., q_npos, v_1, ...)``.
+component tuple ``(q_1, ..., q_npos, v_1, ...)``. Each takes ``k1``, the vector field at ``x``
+when the caller has already evaluated it (dry friction needs it as the applied force).
 """
 
 from __future__ import annotations
@@ -14,37 +15,38 @@ import jax.scipy.linalg as jsl
 INTEGRATORS = ("rk4", "euler", "semi_implicit", "zoh")
 
 
-def _axpy(x, k, s):
+def axpy(x, k, s):
+    """``x + s k`` leaf by leaf."""
     return jax.tree.map(lambda a, b: a + s * b, x, k)
 
 
-def euler(f, p, x, u, d, dt):
-    return _axpy(x, f(p, x, u, d), dt)
+def euler(f, p, x, u, d, dt, k1=None):
+    return axpy(x, f(p, x, u, d) if k1 is None else k1, dt)
 
 
-def rk4(f, p, x, u, d, dt):
-    k1 = f(p, x, u, d)
-    k2 = f(p, _axpy(x, k1, 0.5 * dt), u, d)
-    k3 = f(p, _axpy(x, k2, 0.5 * dt), u, d)
-    k4 = f(p, _axpy(x, k3, dt), u, d)
-    return rk4_combine(x, k1, k2, k3, k4, dt)
-
-
-def rk4_combine(x, k1, k2, k3, k4, dt):
-    """The RK4 update from its four stages."""
+def rk4(f, p, x, u, d, dt, k1=None):
+    k1 = f(p, x, u, d) if k1 is None else k1
+    k2 = f(p, axpy(x, k1, 0.5 * dt), u, d)
+    k3 = f(p, axpy(x, k2, 0.5 * dt), u, d)
+    k4 = f(p, axpy(x, k3, dt), u, d)
     return jax.tree.map(lambda x_, a, b, c, e: x_ + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + e), x, k1, k2, k3, k4)
 
 
-def semi_implicit(f, p, x, u, d, dt, n_pos):
+def semi_implicit(f, p, x, u, d, dt, n_pos, k1=None):
     """Symplectic Euler for mechanical states ``x = (q..., v...)`` with ``qdot = v``."""
-    return semi_implicit_from(x, f(p, x, u, d), dt, n_pos)
-
-
-def semi_implicit_from(x, xdot, dt, n_pos):
-    """The symplectic Euler step given the vector field ``xdot`` at ``x`` (component tuples)."""
+    xdot = f(p, x, u, d) if k1 is None else k1
     v = tuple(a + dt * b for a, b in zip(x[n_pos:], xdot[n_pos:], strict=True))
     q = tuple(a + dt * b for a, b in zip(x[:n_pos], v, strict=True))
     return q + v
+
+
+def integrate(name, f, p, x, u, d, dt, n_pos=None, k1=None):
+    """One step of the integrator ``name`` (``rk4``, ``euler`` or ``semi_implicit``)."""
+    if name == "rk4":
+        return rk4(f, p, x, u, d, dt, k1)
+    if name == "euler":
+        return euler(f, p, x, u, d, dt, k1)
+    return semi_implicit(f, p, x, u, d, dt, n_pos, k1)
 
 
 def matvec(A, xs):

@@ -28,7 +28,3 @@ def join(xs) -> jnp.ndarray:
     """Tuple of ``(1,)`` (or ``()``) components -> ``(n,)`` array."""
     return jnp.concatenate([jnp.reshape(c, (1,)) for c in xs])
 
-
-def axpy(x, k, s):
-    """``x + s k`` componentwise."""
-    return tuple(a + s * b for a, b in zip(x, k, strict=True))

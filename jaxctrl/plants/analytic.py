@@ -115,37 +115,26 @@ def ode_plant(
 
         def step(p, x, u, d, dt):
             del dt
-            return _st.axpy(integ.matvec(p["_Ad"], x), integ.matvec(p["_Bd"], _st.split(u + d)), 1.0)
+            return integ.axpy(integ.matvec(p["_Ad"], x), integ.matvec(p["_Bd"], _st.split(u + d)), 1.0)
 
     else:
         prepare = Plant._field_defaults["prepare"]
 
         def step(p, x, u, d, dt):
-            if integrator == "rk4":
-                return integ.rk4(fc, p, x, u, d, dt)
-            if integrator == "euler":
-                return integ.euler(fc, p, x, u, d, dt)
-            return integ.semi_implicit(fc, p, x, u, d, dt, n_pos)
+            return integ.integrate(integrator, fc, p, x, u, d, dt, n_pos)
 
     if friction is not None:
         sg.check(gradient, f"plant {kind!r}")
         smooth_step = step
 
         def step(p, x, u, d, dt):
-            M, fc_, fs = friction(p)
+            M, coulomb, static = friction(p)
             k1 = fc(p, x, u, d)  # the applied force below; reused as the integrator's first stage
-            if integrator == "rk4":
-                k2 = fc(p, _st.axpy(x, k1, 0.5 * dt), u, d)
-                k3 = fc(p, _st.axpy(x, k2, 0.5 * dt), u, d)
-                k4 = fc(p, _st.axpy(x, k3, dt), u, d)
-                x_new = integ.rk4_combine(x, k1, k2, k3, k4, dt)
-            elif integrator == "euler":
-                x_new = _st.axpy(x, k1, dt)
-            elif integrator == "semi_implicit":
-                x_new = integ.semi_implicit_from(x, k1, dt, n_pos)
-            else:
+            if integrator == "zoh":
                 x_new = smooth_step(p, x, u, d, dt)
-            return stick_slip(x, x_new, k1[1] * M, M, fc_, fs, dt, gradient, gradient_width)
+            else:
+                x_new = integ.integrate(integrator, fc, p, x, u, d, dt, n_pos, k1)
+            return stick_slip(x, x_new, k1[1] * M, M, coulomb, static, dt, gradient, gradient_width)
 
     lin = None if linear is None else (lambda p: (*linear(p), jnp.zeros(())))
     return Plant(init, step, obs, params, nu, ny, kind, prepare, lin, ode)
