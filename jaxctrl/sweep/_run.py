@@ -195,7 +195,7 @@ class ChunkRunner:
             svals = tuple(col[coords[-1]] for col in stab) if has_samples else ()
             out = jax.vmap(point, in_axes=(None, 0, 0, None))(base, gvals, svals, stabs)
             # The store's integer dtypes on the device: fewer bytes to copy back.
-            return {k: v.astype(_dtype_of(k, scen_mean)) if _dtype_of(k, scen_mean) else v for k, v in out.items()}
+            return {k: v if (dt := _dtype_of(k, scen_mean)) is None else v.astype(dt) for k, v in out.items()}
 
         self._body = body
         leaf_dtype = lambda a: jnp.result_type(task.get(task.params, a.path))  # noqa: E731
