@@ -42,6 +42,9 @@ class Plant(NamedTuple):
         non-linear plants (used by the analysis layer).
       ode: ``(params, x, u, d) -> xdot``, the continuous vector field of an ODE plant whose
         state is the flat array ``x`` (``None`` otherwise); ``jax.jacfwd`` of it linearises.
+      costly_observe: ``observe`` does real work (forward kinematics): the time loop then
+        carries ``y`` from step to step; otherwise it calls ``observe`` at every step and the
+        loop carries the state alone (less memory traffic per step on accelerators).
     """
 
     init: Callable[[Params], PyTree]
@@ -54,6 +57,7 @@ class Plant(NamedTuple):
     prepare: Callable[[Params, float], Params] = _identity_prepare
     linear: Callable[[Params], tuple] | None = None
     ode: Callable[..., jnp.ndarray] | None = None
+    costly_observe: bool = False
 
 
 class RefSample(NamedTuple):

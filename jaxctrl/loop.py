@@ -339,18 +339,25 @@ def rollout(
     r0 = reference.value(pr, jnp.zeros((), y0.dtype))
     nr = r0.shape[0]
     u_zero = jnp.zeros((plant.nu,), y0.dtype)
+    # The output is carried only where observe is costly (forward kinematics); otherwise it is
+    # recomputed from the state, one loop-carried array less (the guard keeps y = observe(x)).
+    keep_y = plant.costly_observe
     carry0 = (
         x0,
         ctrl.init(controller_params_at(jnp.zeros((), y0.dtype)), y0),
         act.init(pa, u_zero),
         sen.init(ps, y0),
         M.init_state(cfg, y0[:nr], r0, u_zero),
-        y0,
+        y0 if keep_y else None,
     )
+
+    def output(x, y, t):
+        return y if keep_y else plant.observe(plant_params_at(t), x)
 
     def physics(carry, j, u_cmd, y_meas):
         x, a_state, ms, y = carry
         t = j * dt
+        y = output(x, y, t)
         r = reference.value(pr, t)
         d = jnp.broadcast_to(dist.value(pd, t), (plant.nu,))
         if act_takes_y:
@@ -364,7 +371,7 @@ def rollout(
         # XLA fuses an unrolled block into one kernel (a () flag splits it; see plants._state).
         bad = ~jnp.all(jnp.abs(y_new) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
         x_new = jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), x, x_new)
-        y_new = jnp.where(bad, y, y_new)
+        y_new = jnp.where(bad, y, y_new) if keep_y else None
         ms = M.update_state(cfg, ms, j, y[:nr], r, u, bad)
         out = Trajectory(t, y, y_meas, r, u_cmd, u, d) if full else None
         return (x_new, a_state, ms, y_new), out
@@ -372,7 +379,7 @@ def rollout(
     def control(carry, i):
         x, c_state, a_state, s_state, ms, y = carry
         t = i * h
-        y_meas, s_state = sen.apply(ps, s_state, y, h)
+        y_meas, s_state = sen.apply(ps, s_state, output(x, y, t), h)
         ref = signals.sample(reference, pr, t)
         u_cmd, c_state = ctrl.update(controller_params_at(t), c_state, ref, y_meas, h)
         u_cmd = jnp.broadcast_to(u_cmd, (plant.nu,))
@@ -401,8 +408,9 @@ def rollout(
         n_blocks = cfg.n_samples
 
         def block(carry, b):
-            y = carry[5][:nr]
-            r = reference.value(pr, (b * cfg.decimation) * dt)
+            t = (b * cfg.decimation) * dt
+            y = output(carry[0], carry[5], t)[:nr]
+            r = reference.value(pr, t)
             carry, _ = ticks(carry, b * per, per)
             return carry, (y, r)
 
@@ -412,13 +420,25 @@ def rollout(
         traj = None
     mets = None
     if record != "trajectory":
-        mets = M.finalize(cfg, carry[4], ys, rs)
+        mets = M.finalize(cfg, carry[4], ys, rs, _final_reference(reference, pr, cfg, dt))
         if metrics is not None:
             unknown = set(metrics) - set(mets)
             if unknown:
                 raise ValueError(f"unknown metrics {sorted(unknown)}; known: {M.METRIC_NAMES}")
             mets = {k: mets[k] for k in metrics}
     return Result(mets, traj)
+
+
+def _final_reference(reference: Signal, pr, cfg: M.MetricConfig, dt: float):
+    """Mean of the reference over the metrics' final window (the physics steps it sums)."""
+    k0, nf = cfg.final_start, cfg.steps - cfg.final_start
+
+    def add(acc, k):
+        return acc + reference.value(pr, k * dt), None
+
+    ks = k0 + jnp.arange(nf, dtype=jnp.int32)  # int32 steps times dt: the loop's own t
+    total, _ = jax.lax.scan(add, reference.value(pr, ks[0] * dt), ks[1:], unroll=min(max(nf - 1, 1), 16))
+    return total / nf
 
 
 def horizon_steps(horizon: float, dt: float) -> int:

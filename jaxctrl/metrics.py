@@ -332,16 +332,19 @@ def step_metrics(cfg: MetricConfig, t, y, e, y0, yf, ef, t_event, moving=None, v
     return rise, settling, zeta, wn, cls, no_step, sgn, scale
 
 
-def finalize(cfg: MetricConfig, s: MetricState, ys, rs) -> dict:
+def finalize(cfg: MetricConfig, s: MetricState, ys, rs, rf=None) -> dict:
     """Metrics dict from the streaming state and the sampled output ``ys`` and reference ``rs``.
 
-    ``ys``, ``rs``: ``(n_samples, nr)``, sample ``i`` at step ``i * decimation``.
+    ``ys``, ``rs``: ``(n_samples, nr)``, sample ``i`` at step ``i * decimation``. ``rf``: the
+    mean reference over the final window, if known; the classification then reads the final
+    error as ``rf - yf`` and the streamed error sum serves ``steady_state_error`` alone (so a
+    loop that does not return it does not carry the sum).
     """
     nf = cfg.steps - cfg.final_start
     yf = s.y_final_sum / nf
     ef = s.e_final_sum / nf
     t = jnp.arange(cfg.n_samples, dtype=s.y0.dtype) * (cfg.decimation * cfg.dt)
-    return _assemble(cfg, s, yf, ef, t, ys, rs)
+    return _assemble(cfg, s, yf, ef, t, ys, rs, None if rf is None else rf - yf)
 
 
 def _reference_events(t, rs):
@@ -358,10 +361,11 @@ def _reference_events(t, rs):
     return t_event, moving
 
 
-def _assemble(cfg, s, yf, ef, t, ys, rs):
+def _assemble(cfg, s, yf, ef, t, ys, rs, ef_class=None):
     es = rs - ys
     t_event, moving = _reference_events(t, rs)
-    rise, settling, zeta, wn, cls, no_step, sgn, scale = step_metrics(cfg, t, ys, es, s.y0, yf, ef, t_event, moving)
+    ef_c = ef if ef_class is None else ef_class
+    rise, settling, zeta, wn, cls, no_step, sgn, scale = step_metrics(cfg, t, ys, es, s.y0, yf, ef_c, t_event, moving)
     denom = jnp.where(no_step, 1.0, scale)
     up = jnp.where(sgn > 0, s.dev_max, -s.dev_min)
     down = jnp.where(sgn > 0, -s.dev_min, s.dev_max)
@@ -374,7 +378,10 @@ def _assemble(cfg, s, yf, ef, t, ys, rs):
     err_first, err_last = jnp.max(ae[:q], axis=0), jnp.max(ae[n - q :], axis=0)
     floor = cfg.atol + 1e-4 * (jnp.max(jnp.abs(rs), axis=0) + jnp.abs(s.y0))
     growing = (err_last > cfg.growth * err_first) & (err_last > floor)
-    finite = jnp.all(jnp.isfinite(ys)) & jnp.all(jnp.isfinite(yf))
+    # The guard freezes the state before |y| passes `blowup` or turns NaN, so a run that never
+    # diverged has finite outputs at every step: finite samples are the whole check (and the
+    # final-window sum stays out of a loop that returns `stable` alone).
+    finite = jnp.all(jnp.isfinite(ys))
     stable = ~s.diverged[0] & ~jnp.any(growing) & finite
     cls = jnp.where(stable, cls, UNSTABLE).astype(jnp.int32)
     return {
@@ -417,7 +424,7 @@ def from_trajectory(t, y, r, u, *, dt=None, diverged=None, **config) -> dict:
         return update_state(cfg, s, k, yk, rk, uk, dk), None
 
     s, _ = jax.lax.scan(body, s, (jnp.arange(steps), y, r, u, div))
-    return finalize(cfg, s, y, r)
+    return finalize(cfg, s, y, r, jnp.mean(r[cfg.final_start :], axis=0))
 
 
 def class_name(code) -> str:

@@ -286,3 +286,38 @@ def test_vmapped_siso_loop_keeps_one_shape(make):
     walk(jax.make_jaxpr(jax.vmap(ise))(jnp.linspace(1.0, 5.0, n)).jaxpr, False)
     assert {name for name, _ in found} <= {"reduce_and", "reduce_sum", "reduce_or"}, found
     assert {shape for _, shape in found} <= {(n,)}, found
+
+
+@pytest.mark.parametrize(
+    "options",
+    [
+        {},  # unfiltered derivative, unbounded output: both dropped from the compiled loop when known
+        {"derivative_filter": 0.02, "u_min": -4.0, "u_max": 6.0},
+        {"derivative_filter": 0.0, "u_max": 3.0, "anti_windup": "clamp"},
+    ],
+)
+def test_known_and_traced_parameters_give_the_same_rollout(options, x64):
+    """Params known at trace time (closed over, as the sweep passes its unswept ones) take the
+    shorter path of the PID and the loop; traced params take the general one: the same numbers.
+    The output is not carried for an analytic plant, so the (frozen) guard must keep y = observe(x)."""
+    plant = jc.plants.mass_spring_damper(m=1.0, b=0.5, k=2.0)
+    system = jc.closed_loop(plant, jc.controllers.pid(kp=12.0, ki=4.0, kd=2.0, **options))
+    ref = jc.signals.step(1.0)
+    params = jc.default_params(system, ref)
+
+    def run(p):
+        return jc.rollout(system, p, ref, 3000, 1e-3, record="both", metric_samples=64)
+
+    known = jax.jit(lambda: run(params))()
+    traced = jax.jit(run)(params)
+    np.testing.assert_allclose(known.trajectory.y, traced.trajectory.y, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(known.trajectory.u, traced.trajectory.u, rtol=1e-12, atol=1e-12)
+    for k in ("ise", "overshoot", "settling_time", "damping_ratio", "steady_state_error"):
+        np.testing.assert_allclose(known.metrics[k], traced.metrics[k], rtol=1e-10, atol=1e-12, err_msg=k)
+    np.testing.assert_array_equal(known.metrics["classification"], traced.metrics["classification"])
+    # A diverging loop freezes at the guard and stays flagged in both.
+    hot = {**params, "controller": {**params["controller"], "kp": jnp.asarray(-50.0)}}
+    a = jax.jit(lambda: run(hot))().metrics
+    b = jax.jit(run)(hot).metrics
+    assert not bool(a["stable"]) and not bool(b["stable"])
+    np.testing.assert_allclose(a["peak"], b["peak"], rtol=1e-12)

@@ -41,6 +41,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from jaxctrl import _surrogate as sg
+from jaxctrl._static import known_unbounded, known_zero
 from jaxctrl._types import Controller
 
 FORMS = ("parallel", "standard")
@@ -168,11 +169,17 @@ def pid(
         prop = kp_ * (p["b_weight"] * r - y)
         sig = (p["c_weight"] * r - y) if derivative_on == "error" else -y
         tf = p["derivative_filter"]
-        deriv = (tf * s.derivative + kd_ * (sig - s.prev)) / (tf + h)
+        if known_zero(tf):  # unfiltered: the same value, and D_{k-1} leaves the loop carry
+            deriv = kd_ * (sig - s.prev) / h
+        else:
+            deriv = (tf * s.derivative + kd_ * (sig - s.prev)) / (tf + h)
         v = p["u_bias"] + prop + integral + deriv
         if feedforward == "reference_rate":
             v = v + p["feedforward_gain"] * ref.rate
-        u = sg.clip(v, p["u_min"], p["u_max"], gradient, gradient_width)
+        if known_unbounded(p["u_min"], p["u_max"]):
+            u = v
+        else:
+            u = sg.clip(v, p["u_min"], p["u_max"], gradient, gradient_width)
         d_int = ki_ * h * e
         if anti_windup == "clamp":
             pushing_out = ((v > p["u_max"]) & (d_int > 0)) | ((v < p["u_min"]) & (d_int < 0))

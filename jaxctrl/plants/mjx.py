@@ -501,6 +501,7 @@ class Arm:
             ny=self.ny,
             kind="mjx_arm",
             prepare=self.prepare,
+            costly_observe=True,
         )
 
 
