@@ -679,3 +679,20 @@ def test_bench_quick_runs_and_agrees(tmp_path):
         "sweep",
     ]
     assert all(r["point_steps_per_s"] > 0 for r in res["results"])
+
+
+def test_pinned_host_outputs_give_the_same_data(tmp_path, monkeypatch):
+    """Chunk results written to pinned host memory (the accelerator path, forced here on the
+    CPU) are the data of the default path, over several chunks."""
+    import importlib
+
+    run_mod = importlib.import_module("jaxctrl.sweep._run")
+    task = _cheap(tmp_path)
+    axes = [{"path": "controller.kp", "lin": [-6.0, 8.0], "n": 9}, {"path": "controller.ki", "log": [0.1, 4.0], "n": 5}]
+    plain = sweep(task, axes, progress=False, variables=["ise"], chunk=10)
+    monkeypatch.setattr(run_mod, "_pinned_host_ok", lambda devices: True)
+    pinned = sweep(task, axes, progress=False, variables=["ise"], chunk=10)
+    assert pinned.attrs["run"]["n_chunks"] > 1 and pinned.attrs["run"]["outputs_to"] == "pinned_host"
+    assert plain.attrs["run"]["outputs_to"] == "device"
+    for v in ("stable", "classification", "ise"):
+        np.testing.assert_array_equal(pinned[v].values, plain[v].values)

@@ -99,8 +99,6 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
         unroll = 1 if devices[0].platform == "cpu" else 16
     axes, n1, n2 = _grid(batch)
     batch = n1 * n2
-    if chunk is None:  # several chunks, so that computing one overlaps copying out the last
-        chunk = max(batch // 8, min(batch, 4096))
     task = _task(steps, dt)
     kp, kd = np.meshgrid(np.linspace(1.0, 100.0, n1), np.linspace(0.5, 20.0, n2), indexing="ij")
     sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
@@ -219,7 +217,7 @@ def add_arguments(p):
     p.add_argument("--steps", type=int, default=1000, help="physics steps per rollout (default 1000)")
     p.add_argument("--unroll", type=int, help="lax.scan unroll for both sides (default 1 on CPU, 16 on accelerators)")
     p.add_argument("--metric-samples", type=int, default=16, help="decimated samples of the sweep's metrics")
-    p.add_argument("--chunk", type=int, help="sweep chunk size (default batch / 8, within the memory budget)")
+    p.add_argument("--chunk", type=int, help="sweep chunk size (default: the sweep's own plan)")
     p.add_argument("--repeat", type=int, default=3, help="timed repetitions (best kept)")
 
 

@@ -155,7 +155,7 @@ class ChunkRunner:
     of ``(padded, ...)`` arrays. Points past the end repeat the last point (discarded).
     """
 
-    def __init__(self, task, spec: SweepSpec, *, devices, metric_samples, unroll):
+    def __init__(self, task, spec: SweepSpec, *, devices, metric_samples, unroll, host_outputs=None):
         from jax.sharding import Mesh, NamedSharding
         from jax.sharding import PartitionSpec as P
 
@@ -163,6 +163,9 @@ class ChunkRunner:
         self.devices = list(devices)
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.replicated = NamedSharding(self.mesh, P())
+        # Results straight into page-locked host memory: the copy back is a DMA at full link
+        # speed issued by the program itself (a pageable copy ran near 3-5 GB/s on an H100 host).
+        self.host_outputs = _pinned_host_ok(self.devices) if host_outputs is None else bool(host_outputs)
         point = _point_function(task, spec, metric_samples, unroll)
         shape, n_grid, n_points = spec.shape, len(spec.grid_axes), spec.n_points
         has_samples = bool(spec.sampled_axes)
@@ -216,6 +219,7 @@ class ChunkRunner:
 
     def compile(self, per_device: int):
         """Compile for ``per_device`` points per device; returns the compiled memory analysis."""
+        from jax.sharding import NamedSharding
         from jax.sharding import PartitionSpec as P
 
         fn = jax.shard_map(
@@ -229,7 +233,14 @@ class ChunkRunner:
         )
         start = jax.device_put(jnp.zeros((), jnp.int32), self.replicated)
         t0 = time.perf_counter()
-        self.compiled = jax.jit(fn).lower(start, *self.args).compile()
+        if self.host_outputs:
+            out = NamedSharding(self.mesh, P("batch"), memory_kind="pinned_host")
+            try:
+                self.compiled = jax.jit(fn, out_shardings=out).lower(start, *self.args).compile()
+            except Exception:  # noqa: BLE001 - a backend without host outputs: device memory
+                self.host_outputs = False
+        if not self.host_outputs:
+            self.compiled = jax.jit(fn).lower(start, *self.args).compile()
         self.compile_s += time.perf_counter() - t0
         self._per = per_device
         try:
@@ -253,6 +264,17 @@ class ChunkRunner:
     def __call__(self, start: int):
         s = jax.device_put(jnp.asarray(start, jnp.int32), self.replicated)
         return self.compiled(s, *self.args)
+
+
+def _pinned_host_ok(devices) -> bool:
+    """Whether chunk results should go to pinned host memory: accelerators that have it."""
+    d = devices[0]
+    if d.platform == "cpu":  # host memory already; nothing to copy
+        return False
+    try:
+        return "pinned_host" in {m.kind for m in d.addressable_memories()}
+    except Exception:  # noqa: BLE001 - an older runtime without memory kinds
+        return False
 
 
 def default_budget(devices) -> tuple[int, str]:
@@ -532,8 +554,9 @@ def sweep(
     computed = 0
     for c in todo:
         result = runner(layout.block(c)[1])  # asynchronous dispatch
-        for a in result.values():
-            a.copy_to_host_async()  # the copy back starts as soon as the chunk is computed
+        if not runner.host_outputs:
+            for a in result.values():
+                a.copy_to_host_async()  # the copy back starts as soon as the chunk is computed
         launched = (c, result)
         if pending is not None:
             computed += _finish(outputs, layout, pending, bar)
@@ -556,6 +579,7 @@ def sweep(
         "rollouts_per_point": spec.n_scenarios,
         "steps": task.steps,
         "unroll": unroll_,
+        "outputs_to": "pinned_host" if runner.host_outputs else "device",
         "chunking": plan,
         "device": _device_info(devices),
         "process_index": pid,
