@@ -27,6 +27,10 @@ TIME_METRICS = ("rise_time", "settling_time", "peak_time")
 # 2-core x86 host); accelerators want the largest batch that fits.
 MAX_CHUNK_PER_DEVICE = {"cpu": 2**15}
 MAX_CHUNK_PER_DEVICE_ACCEL = 2**22
+# Results of one chunk per device, at most (bytes): writing them to the host or the store then
+# overlaps computing the next chunk instead of following the last one (every metric of 4M
+# points is ~250 MB: four chunks; stable, classification and ISE: 24 MB, one chunk).
+CHUNK_OUTPUT_BYTES = 64 * 2**20
 
 
 # ----------------------------------------------------------------------------- per point
@@ -299,8 +303,13 @@ def default_budget(devices) -> tuple[int, str]:
     return int(0.25 * avail / len(devices)), "host RAM"
 
 
-def plan_chunks(runner: ChunkRunner, spec: SweepSpec, budget: int, max_chunk: int | None) -> tuple[Layout, dict]:
+def plan_chunks(
+    runner: ChunkRunner, spec: SweepSpec, budget: int, max_chunk: int | None, out_bytes: int | None = None
+) -> tuple[Layout, dict]:
     """The chunk layout: as large as the platform cap (or ``max_chunk``) allows, shrunk to ``budget``.
+
+    Without ``max_chunk``, a chunk also returns at most :data:`CHUNK_OUTPUT_BYTES` per device
+    (``out_bytes``: bytes of results per point), so its results are written while the next runs.
 
     Compiles once at that size and reads the compiled memory analysis (bytes per device); if
     the chunk does not fit the budget, the per-point cost measured there sizes a smaller chunk,
@@ -309,6 +318,8 @@ def plan_chunks(runner: ChunkRunner, spec: SweepSpec, budget: int, max_chunk: in
     ndev = len(runner.devices)
     platform = runner.devices[0].platform
     target = max_chunk or MAX_CHUNK_PER_DEVICE.get(platform, MAX_CHUNK_PER_DEVICE_ACCEL) * ndev
+    if max_chunk is None and out_bytes:
+        target = min(target, max(1, CHUNK_OUTPUT_BYTES // int(out_bytes)) * ndev)
     layout = make_layout(spec.shape, min(target, spec.n_points))
     runner.compile(-(-layout.chunk_points // ndev))
     bpp, fixed = runner.bytes()
@@ -328,6 +339,7 @@ def plan_chunks(runner: ChunkRunner, spec: SweepSpec, budget: int, max_chunk: in
         "chunk_points": layout.chunk_points,
         "chunk_shape": list(layout.chunk_shape),
         "per_device": runner._per,
+        "output_bytes_per_point": out_bytes,
         "bytes_per_point": None if bpp is None else float(bpp),
         "fixed_bytes": fixed,
         "memory_budget": int(budget),
@@ -462,6 +474,7 @@ def sweep(
     per_channel = [n for n, v in probe.items() if v.ndim == 1 and nr > 1]
     scen_mean = any(a.reduce == "mean" for a in spec.scenario_axes)
     dtypes = {n: _dtype_of(n, scen_mean) or fdtype for n in names}
+    out_bytes = sum(np.dtype(dtypes[n]).itemsize * int(np.prod(v.shape)) for n, v in probe.items())
 
     coords = {a.name: ([a.name], a.values) for a in spec.grid_axes}
     if spec.sampled_axes:
@@ -506,7 +519,7 @@ def sweep(
                     )
                 existing = None
             if existing is None:
-                layout, plan = plan_chunks(runner, spec, budget, spec.chunk)
+                layout, plan = plan_chunks(runner, spec, budget, spec.chunk, out_bytes)
                 manifest["layout"] = {"shape": list(layout.shape), "chunk_shape": list(layout.chunk_shape)}
                 outputs.create(layout, coords, manifest)
         _barrier("jaxctrl-sweep-created")
@@ -517,7 +530,7 @@ def sweep(
         outputs.open()
         done = outputs.done_chunks()
     else:
-        layout, plan = plan_chunks(runner, spec, budget, spec.chunk)
+        layout, plan = plan_chunks(runner, spec, budget, spec.chunk, out_bytes)
         outputs.allocate()
         done = set()
     mine = process_chunks(layout.n_chunks, pid, nproc)
