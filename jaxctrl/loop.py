@@ -420,7 +420,11 @@ def rollout(
         traj = None
     mets = None
     if record != "trajectory":
-        mets = M.finalize(cfg, carry[4], ys, rs, _final_reference(reference, pr, cfg, dt))
+        # A barrier per leaf: XLA must not fuse the loop's last steps into every metric that
+        # reads them (it duplicates the producer, an unrolled tail of RK4 steps, into each
+        # consumer); one per leaf, so the accumulators of metrics not returned stay dead code.
+        ms, ys = jax.tree.map(jax.lax.optimization_barrier, (carry[4], ys))
+        mets = M.finalize(cfg, ms, ys, rs, _final_reference(reference, pr, cfg, dt))
         if metrics is not None:
             unknown = set(metrics) - set(mets)
             if unknown:
