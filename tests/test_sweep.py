@@ -675,6 +675,7 @@ def test_bench_quick_runs_and_agrees(tmp_path):
     assert res["ise_check"]["max_rel_diff_ise"] < 1e-4
     assert [r["name"].split(":")[0] for r in res["results"]] == [
         "bare lax.scan (inline PID + MSD, RK4, ISE)",
+        "rollout",
         "sweep",
         "sweep",
     ]

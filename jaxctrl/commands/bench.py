@@ -6,6 +6,9 @@ Both sides run PID + mass-spring-damper (``m x'' + b x' + k x = u``, RK4 at ``dt
 * **sweep**: :func:`jaxctrl.sweep` on an in-memory task, ``record="metrics"`` with a small
   ``metric_samples``: every metric, masking, chunking, sharding and the copy back to the host;
   again with only ``stable``, ``classification`` and ``ise`` kept (less to copy back).
+* **rollout**: :func:`jaxctrl.rollout` of the task under ``jax.vmap`` keeping the same three
+  variables, without the sweep around it (no chunks, masking, index arithmetic or copy back):
+  the loop's own cost, so the machinery's share is the difference to the sweep rows.
 * **bare**: the same arithmetic written inline (PID law, RK4 of the same vector field, the ISE
   accumulated), ``jax.vmap`` over the batch and one ``lax.scan`` with the same ``unroll``;
   nothing else, not even a copy of its result to the host inside the timing.
@@ -118,6 +121,22 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     bare_s = _time(lambda: bare_c(kp_d, ki_d, kd_d).block_until_ready(), repeat)
 
     rows = [{"name": "bare lax.scan (inline PID + MSD, RK4, ISE)", "seconds": bare_s, "compile_s": bare_compile}]
+
+    # The library's closed loop alone, under the same vmap: what the sweep machinery adds is
+    # the difference to the sweep rows.
+    def point(kp_, kd_):
+        p = {**task.params, "controller": {**task.params["controller"], "kp": kp_, "kd": kd_}}
+        m = task.run(p, metric_samples=metric_samples, unroll=unroll, metrics=("stable", "classification", "ise"))
+        return m.metrics["stable"], m.metrics["classification"], m.metrics["ise"]
+
+    loop = jax.jit(jax.vmap(point), out_shardings=sharding)
+    t0 = time.perf_counter()
+    loop_c = loop.lower(kp_d, kd_d).compile()
+    loop_compile = time.perf_counter() - t0
+    loop_s = _time(lambda: jax.block_until_ready(loop_c(kp_d, kd_d)), repeat)
+    rows.append(
+        {"name": "rollout: jc.rollout under vmap, stable/cls/ise", "seconds": loop_s, "compile_s": loop_compile}
+    )
     check = None
     for label, variables in (("sweep: every metric", None), ("sweep: stable, classification, ise", ["ise"])):
         best = None
