@@ -110,8 +110,7 @@ class MetricState(NamedTuple):
     max_abs_error: jnp.ndarray  # (nr,)
     dev_max: jnp.ndarray  # (nr,) max of y - y0
     dev_min: jnp.ndarray  # (nr,) min of y - y0
-    peak_abs: jnp.ndarray  # (nr,) max |y - y0|
-    peak: jnp.ndarray  # (nr,) y at that peak
+    peak: jnp.ndarray  # (nr,) y at the largest |y - y0| (its first time)
     peak_time: jnp.ndarray  # (nr,)
     y_final_sum: jnp.ndarray  # (nr,) sums over the final window
     e_final_sum: jnp.ndarray  # (nr,)
@@ -132,7 +131,6 @@ def init_state(cfg: MetricConfig, y0, r0, u0) -> MetricState:
         max_abs_error=z,
         dev_max=ninf,
         dev_min=-ninf,
-        peak_abs=ninf,
         peak=y0,
         peak_time=z,
         y_final_sum=z,
@@ -151,7 +149,8 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
     ae = jnp.abs(e)
     dev = y - s.y0
     adev = jnp.abs(dev)
-    new_peak = adev > s.peak_abs
+    # The largest |y - y0| so far is max(dev_max, -dev_min): no carry of its own.
+    new_peak = adev > jnp.maximum(s.dev_max, -s.dev_min)
     in_final = k >= cfg.final_start
     sign_changed = (jnp.sign(u) != jnp.sign(s.prev_u)) & (k > 0)
     return MetricState(
@@ -163,7 +162,6 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
         max_abs_error=jnp.maximum(s.max_abs_error, ae),
         dev_max=jnp.maximum(s.dev_max, dev),
         dev_min=jnp.minimum(s.dev_min, dev),
-        peak_abs=jnp.where(new_peak, adev, s.peak_abs),
         peak=jnp.where(new_peak, y, s.peak),
         peak_time=jnp.where(new_peak, t, s.peak_time),
         y_final_sum=s.y_final_sum + jnp.where(in_final, y, 0.0),
