@@ -697,3 +697,17 @@ def test_pinned_host_outputs_give_the_same_data(tmp_path, monkeypatch):
     assert plain.attrs["run"]["outputs_to"] == "device"
     for v in ("stable", "classification", "ise"):
         np.testing.assert_array_equal(pinned[v].values, plain[v].values)
+
+
+def test_default_unroll_per_platform_and_plant(tmp_path):
+    """Accelerators get one kernel per 16 steps, CPUs and MJX plants a rolled loop."""
+    from types import SimpleNamespace
+
+    from jaxctrl.sweep._run import default_unroll
+
+    task = _cheap(tmp_path)
+    cpu, gpu = SimpleNamespace(platform="cpu"), SimpleNamespace(platform="gpu")
+    assert default_unroll(task, [cpu]) == 1 and default_unroll(task, [gpu]) == 16
+    mjx_like = SimpleNamespace(system=SimpleNamespace(plant=task.system.plant._replace(costly_observe=True)))
+    assert default_unroll(mjx_like, [gpu]) == 1
+    assert sweep(task, [{"path": "controller.kp", "lin": [0.5, 2.0], "n": 3}], progress=False).attrs["run"]["unroll"] == 1

@@ -143,7 +143,9 @@ def register(sub):
     s.add_argument("--n", type=int, metavar="N", help="points on every lin/log grid axis (not scenario axes)")
     s.add_argument("--metric", help="metric of the overlay and the best point (default the task's, else ise)")
     s.add_argument("--metric-samples", type=int, metavar="M", help="decimated samples per rollout for metrics")
-    s.add_argument("--unroll", type=int, metavar="U", help="lax.scan unroll (speed knob)")
+    s.add_argument(
+        "--unroll", type=int, metavar="U", help="lax.scan unroll (default 16 on accelerators, 1 on CPUs and for MJX)"
+    )
     s.add_argument("--chunk", type=int, metavar="N", help="most points per chunk (default from the memory budget)")
     s.add_argument("--memory-budget", metavar="SIZE", help="bytes per device for a chunk, e.g. 4GB (default measured)")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -270,6 +270,16 @@ class ChunkRunner:
         return self.compiled(s, *self.args)
 
 
+def default_unroll(task, devices) -> int:
+    """The ``lax.scan`` unroll of a sweep that sets none: 16 for analytic and LTI loops on
+    accelerators (one kernel per 16 steps: 3-8x the throughput of unroll 1, see docs/sweep.md),
+    1 on CPUs (XLA's CPU fusion recomputes an unrolled block) and for MJX plants (no gain
+    measured, a longer compile)."""
+    if devices[0].platform == "cpu" or task.system.plant.costly_observe:
+        return 1
+    return 16
+
+
 def _pinned_host_ok(devices) -> bool:
     """Whether chunk results should go to pinned host memory: accelerators that have it."""
     d = devices[0]
@@ -455,7 +465,7 @@ def sweep(
     devices = list(devices) if devices is not None else jax.local_devices()
     explicit_ms = spec.metric_samples or task.config.get("sim", {}).get("metric_samples")
     ms = int(explicit_ms or min(task.metric_samples, DEFAULT_METRIC_SAMPLES))
-    unroll_ = int(spec.unroll or 1)
+    unroll_ = int(spec.unroll) if spec.unroll else default_unroll(task, devices)
     fdtype = np.dtype(jnp.result_type(float))
     fp, ident = fingerprint(task, spec, ms, fdtype)
 

@@ -8,7 +8,7 @@ Schema (every key but ``axes`` optional)::
     seed = 0                    # seed of the sampler
     metric = "ise"              # metric of the overlay and of the best point (lowest wins)
     metric_samples = 64         # decimated points per rollout for time-domain metrics
-    unroll = 1                  # lax.scan unroll (a speed knob)
+    unroll = 16                 # lax.scan unroll (default 16 on accelerators, 1 on CPUs / MJX)
     variables = ["ise", ...]    # metrics to keep (stable and classification are always kept)
     memory_budget = "2GB"       # bytes per device for one chunk (default: measured, see docs)
     chunk = 65536               # most points per chunk (default: from the budget)
