@@ -98,13 +98,10 @@ class _Outputs:
     def write(self, layout: Layout, chunk: int, data: dict):
         sl, _, count = layout.block(chunk)
         bshape = tuple(s.stop - s.start for s in sl)
-        whole = bshape == tuple(self.spec.shape)
         for n in self.names:
             block = np.asarray(data[n][:count]).reshape(bshape + self.extra[n]).astype(self.dtypes[n], copy=False)
             if self.group is not None:
                 self.group[n][sl] = block
-            elif whole and block.flags.writeable:  # one chunk is the whole sweep: keep it, no copy
-                self.arrays[n] = block
             else:
                 self.arrays[n][sl] = block
         if self.dir is not None:
