@@ -710,4 +710,5 @@ def test_default_unroll_per_platform_and_plant(tmp_path):
     assert default_unroll(task, [cpu]) == 1 and default_unroll(task, [gpu]) == 16
     mjx_like = SimpleNamespace(system=SimpleNamespace(plant=task.system.plant._replace(costly_observe=True)))
     assert default_unroll(mjx_like, [gpu]) == 1
-    assert sweep(task, [{"path": "controller.kp", "lin": [0.5, 2.0], "n": 3}], progress=False).attrs["run"]["unroll"] == 1
+    ds = sweep(task, [{"path": "controller.kp", "lin": [0.5, 2.0], "n": 3}], progress=False)
+    assert ds.attrs["run"]["unroll"] == 1

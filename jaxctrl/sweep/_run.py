@@ -29,7 +29,7 @@ MAX_CHUNK_PER_DEVICE = {"cpu": 2**15}
 MAX_CHUNK_PER_DEVICE_ACCEL = 2**22
 # Results of one chunk per device, at most (bytes): writing them to the host or the store then
 # overlaps computing the next chunk instead of following the last one (every metric of 4M
-# points is ~250 MB: four chunks; stable, classification and ISE: 24 MB, one chunk).
+# points is ~280 MB: five chunks; stable, classification and ISE: 24 MB, one chunk).
 CHUNK_OUTPUT_BYTES = 64 * 2**20
 
 
