@@ -342,7 +342,7 @@ def finalize(cfg: MetricConfig, s: MetricState, ys, rs, rf=None) -> dict:
     yf = s.y_final_sum / nf
     ef = s.e_final_sum / nf
     t = jnp.arange(cfg.n_samples, dtype=s.y0.dtype) * (cfg.decimation * cfg.dt)
-    return _assemble(cfg, s, yf, ef, t, ys, rs, None if rf is None else rf - yf)
+    return _assemble(cfg, s, yf, ef, ef if rf is None else rf - yf, t, ys, rs)
 
 
 def _reference_events(t, rs):
@@ -359,11 +359,13 @@ def _reference_events(t, rs):
     return t_event, moving
 
 
-def _assemble(cfg, s, yf, ef, t, ys, rs, ef_class=None):
+def _assemble(cfg, s, yf, ef, ef_class, t, ys, rs):
+    """``ef``: the final error reported; ``ef_class``: the one the classification reads."""
     es = rs - ys
     t_event, moving = _reference_events(t, rs)
-    ef_c = ef if ef_class is None else ef_class
-    rise, settling, zeta, wn, cls, no_step, sgn, scale = step_metrics(cfg, t, ys, es, s.y0, yf, ef_c, t_event, moving)
+    rise, settling, zeta, wn, cls, no_step, sgn, scale = step_metrics(
+        cfg, t, ys, es, s.y0, yf, ef_class, t_event, moving
+    )
     denom = jnp.where(no_step, 1.0, scale)
     up = jnp.where(sgn > 0, s.dev_max, -s.dev_min)
     down = jnp.where(sgn > 0, -s.dev_min, s.dev_max)

@@ -35,9 +35,8 @@ def rk4(f, p, x, u, d, dt, k1=None):
 def semi_implicit(f, p, x, u, d, dt, n_pos, k1=None):
     """Symplectic Euler for mechanical states ``x = (q..., v...)`` with ``qdot = v``."""
     xdot = f(p, x, u, d) if k1 is None else k1
-    v = tuple(a + dt * b for a, b in zip(x[n_pos:], xdot[n_pos:], strict=True))
-    q = tuple(a + dt * b for a, b in zip(x[:n_pos], v, strict=True))
-    return q + v
+    v = axpy(tuple(x[n_pos:]), tuple(xdot[n_pos:]), dt)
+    return axpy(tuple(x[:n_pos]), v, dt) + v
 
 
 def integrate(name, f, p, x, u, d, dt, n_pos=None, k1=None):
