@@ -414,7 +414,23 @@ def rollout(
             carry, _ = ticks(carry, b * per, per)
             return carry, (y, r)
 
-        carry, (ys, rs) = jax.lax.scan(block, carry0, jnp.arange(n_blocks))
+        # The final-window sums are not carried through the sample blocks that end before the
+        # final window (two loop-carried arrays fewer for most of the run; the sums they would
+        # add are exact zeros). MJX plants keep one carry structure: a second block body would
+        # compile the plant step again.
+        n1 = 0 if plant.costly_observe else min(n_blocks, cfg.final_start // cfg.decimation)
+        parts = []
+        if n1:
+            early = carry0[:4] + (carry0[4]._replace(y_final_sum=None, e_final_sum=None),) + carry0[5:]
+            carry, out = jax.lax.scan(block, early, jnp.arange(n1))
+            carry = carry[:4] + (M.open_final(carry[4]),) + carry[5:]
+            parts.append(out)
+        else:
+            carry = carry0
+        if n_blocks > n1:
+            carry, out = jax.lax.scan(block, carry, jnp.arange(n1, n_blocks))
+            parts.append(out)
+        ys, rs = (parts[0][i] if len(parts) == 1 else jnp.concatenate([p[i] for p in parts]) for i in range(2))
         if n_ctrl > n_blocks * per:
             carry, _ = ticks(carry, n_blocks * per, n_ctrl - n_blocks * per)
         traj = None

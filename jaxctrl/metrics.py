@@ -119,7 +119,10 @@ class MetricState(NamedTuple):
     diverged: jnp.ndarray  # (1,) bool
 
 
-def init_state(cfg: MetricConfig, y0, r0, u0) -> MetricState:
+def init_state(cfg: MetricConfig, y0, r0, u0, final: bool = True) -> MetricState:
+    """The streaming state before step 0. ``final=False`` leaves out the final-window sums
+    (``None``), for a loop that runs the steps before :attr:`MetricConfig.final_start` apart
+    and adds them with :func:`open_final` (two loop-carried arrays fewer for 95 % of the run)."""
     z = jnp.zeros_like(y0)
     ninf = jnp.full_like(y0, -jnp.inf)
     return MetricState(
@@ -133,16 +136,27 @@ def init_state(cfg: MetricConfig, y0, r0, u0) -> MetricState:
         dev_min=-ninf,
         peak=y0,
         peak_time=z,
-        y_final_sum=z,
-        e_final_sum=z,
+        y_final_sum=z if final else None,
+        e_final_sum=z if final else None,
         switches=jnp.zeros((1,), jnp.int32),
         prev_u=u0,
         diverged=jnp.zeros((1,), bool),
     )
 
 
+def open_final(s: MetricState) -> MetricState:
+    """``s`` with zero final-window sums where :func:`init_state` left them out."""
+    if s.y_final_sum is not None:
+        return s
+    z = jnp.zeros_like(s.y0)
+    return s._replace(y_final_sum=z, e_final_sum=z)
+
+
 def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> MetricState:
-    """Fold in step ``k``: output ``y`` and reference ``r`` at ``t_k``, input ``u`` held on ``[t_k, t_k+1)``."""
+    """Fold in step ``k``: output ``y`` and reference ``r`` at ``t_k``, input ``u`` held on ``[t_k, t_k+1)``.
+
+    A state without final-window sums (``init_state(..., final=False)``) must not be given a
+    step at or after ``cfg.final_start``."""
     dt = cfg.dt
     t = k * dt
     e = r - y
@@ -164,8 +178,8 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
         dev_min=jnp.minimum(s.dev_min, dev),
         peak=jnp.where(new_peak, y, s.peak),
         peak_time=jnp.where(new_peak, t, s.peak_time),
-        y_final_sum=s.y_final_sum + jnp.where(in_final, y, 0.0),
-        e_final_sum=s.e_final_sum + jnp.where(in_final, e, 0.0),
+        y_final_sum=None if s.y_final_sum is None else s.y_final_sum + jnp.where(in_final, y, 0.0),
+        e_final_sum=None if s.e_final_sum is None else s.e_final_sum + jnp.where(in_final, e, 0.0),
         switches=s.switches + jnp.sum(sign_changed, keepdims=True).astype(jnp.int32),
         prev_u=u,
         diverged=s.diverged | diverged,

@@ -132,12 +132,15 @@ def test_metrics_match_python_control_step_info_exactly(x64):
     # The final value is the mean over the last 5 % of the horizon.
     np.testing.assert_allclose(yf, y[-len(y) // 20 :].mean(), rtol=1e-12)
     # Streaming (decimated) metrics agree with the full-trajectory ones to the sample spacing.
-    ms = task.run(metric_samples=100).metrics
-    dt_s = task.dt * task.steps / 100
-    for k in ("rise_time", "settling_time"):
-        assert abs(float(ms[k][0]) - float(m[k][0])) <= dt_s + 1e-12, k
-    for k in ("overshoot", "iae", "ise", "peak", "steady_state"):
-        np.testing.assert_allclose(np.asarray(ms[k]), np.asarray(m[k]), rtol=1e-12, err_msg=k)
+    # 100 samples: the final window spans several sample blocks; 8: it lies in the last block
+    # and the tail (the final-window sums join the loop's carry at different points).
+    for n in (100, 8):
+        ms = task.run(metric_samples=n).metrics
+        dt_s = task.dt * task.steps / n
+        for k in ("rise_time", "settling_time"):
+            assert abs(float(ms[k][0]) - float(m[k][0])) <= dt_s + 1e-12, (n, k)
+        for k in ("overshoot", "iae", "ise", "peak", "steady_state", "steady_state_error"):
+            np.testing.assert_allclose(np.asarray(ms[k]), np.asarray(m[k]), rtol=1e-12, atol=1e-15, err_msg=f"{n} {k}")
 
 
 def test_integral_metrics(x64):
