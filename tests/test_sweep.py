@@ -9,6 +9,7 @@ for sharding.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -712,3 +713,32 @@ def test_default_unroll_per_platform_and_plant(tmp_path):
     assert default_unroll(mjx_like, [gpu]) == 1
     ds = sweep(task, [{"path": "controller.kp", "lin": [0.5, 2.0], "n": 3}], progress=False)
     assert ds.attrs["run"]["unroll"] == 1
+
+
+def test_second_sweep_with_new_axis_values_compiles_nothing(tmp_path):
+    """Axis values are arguments of the compiled chunk function: a second sweep of the same task
+    over new values of the same axes reuses it and gives the data of a fresh compile; another
+    unswept parameter value or another set of variables compiles anew."""
+    import importlib
+
+    run_mod = importlib.import_module("jaxctrl.sweep._run")
+    task = _cheap(tmp_path)
+    axes = lambda lo: [  # noqa: E731
+        {"path": "controller.kp", "lin": [lo, 8.0], "n": 9},
+        {"path": "controller.ki", "log": [0.1, 4.0], "n": 5},
+    ]
+    first = sweep(task, axes(-6.0), progress=False, variables=["ise"])
+    assert first.attrs["run"]["compiled"] in ("compiled", "reused")
+    second = sweep(task, axes(-2.0), progress=False, variables=["ise"])
+    assert second.attrs["run"]["compiled"] == "reused" and second.attrs["run"]["compile_s"] == 0.0
+    run_mod._COMPILED.clear()
+    fresh = sweep(task, axes(-2.0), progress=False, variables=["ise"])
+    assert fresh.attrs["run"]["compiled"] == "compiled"
+    np.testing.assert_array_equal(second["controller.kp"].values, fresh["controller.kp"].values)
+    for v in ("stable", "classification", "ise"):
+        np.testing.assert_array_equal(second[v].values, fresh[v].values)
+    assert not np.array_equal(first["ise"].values, second["ise"].values, equal_nan=True)
+    # A compiled-in constant changed: not the same program.
+    other = dataclasses.replace(task, params=task.set(task.params, "controller.kd", 0.7))
+    assert sweep(other, axes(-2.0), progress=False, variables=["ise"]).attrs["run"]["compiled"] == "compiled"
+    assert sweep(task, axes(-2.0), progress=False, variables=["iae"]).attrs["run"]["compiled"] == "compiled"

@@ -6,6 +6,7 @@ import copy
 import json
 import os
 import time
+from collections import OrderedDict
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +28,10 @@ TIME_METRICS = ("rise_time", "settling_time", "peak_time")
 # 2-core x86 host); accelerators want the largest batch that fits.
 MAX_CHUNK_PER_DEVICE = {"cpu": 2**15}
 MAX_CHUNK_PER_DEVICE_ACCEL = 2**22
+# Compiled chunk functions kept for later sweeps of the same task and sweep structure (new axis
+# values are arguments: a second sweep compiles nothing).
+COMPILED_CACHE_SIZE = 8
+_COMPILED: OrderedDict = OrderedDict()
 # Results of one chunk per device, at most (bytes): writing them to the host or the store then
 # overlaps computing the next chunk instead of following the last one (every metric of 4M
 # points is ~280 MB: five chunks; stable, classification and ISE: 24 MB, one chunk).
@@ -205,6 +210,37 @@ class ChunkRunner:
             return {k: v if (dt := _dtype_of(k, scen_mean)) is None else v.astype(dt) for k, v in out.items()}
 
         self._body = body
+        # Everything the compiled program depends on except the chunk size and the output memory:
+        # the loop's functions (by identity, kept alive by the cache entry), the compiled-in
+        # constants, the shapes of the rest, the point space and what is returned. Axis values,
+        # sample tables and scenario tables are arguments.
+        self._key = (
+            id(task.system),
+            id(task.reference),
+            task.steps,
+            task.dt,
+            task.control_period,
+            task.blowup,
+            json.dumps(task.config, sort_keys=True, default=str),
+            treedef,
+            tuple(
+                (c.dtype.str, c.shape, c.tobytes()) if sm else (str(jnp.result_type(v)), np.shape(v))
+                for v, c, sm in zip(leaves, consts, small, strict=True)
+            ),
+            tuple(
+                (a.path, a.index, a.sampled, a.reduce, a.integer, None if a.values is None else a.values.shape)
+                for a in spec.axes
+            ),
+            shape,
+            n_points,
+            spec.variables,
+            metric_samples,
+            unroll,
+            tuple(d.id for d in self.devices),
+            self.devices[0].platform,
+            bool(jax.config.jax_enable_x64),
+        )
+        self._keep = (task.system, task.reference)
         leaf_dtype = lambda a: jnp.result_type(task.get(task.params, a.path))  # noqa: E731
         self.args = jax.device_put(
             (
@@ -220,6 +256,7 @@ class ChunkRunner:
         self.compiled = None
         self.memory = None
         self.compile_s = 0.0
+        self.compiles = 0  # programs compiled by this runner (not taken from the cache)
 
     def compile(self, per_device: int):
         """Compile for ``per_device`` points per device; returns the compiled memory analysis."""
@@ -236,6 +273,13 @@ class ChunkRunner:
             check_vma=False,
         )
         start = jax.device_put(jnp.zeros((), jnp.int32), self.replicated)
+        key = (self._key, per_device, self.host_outputs)
+        hit = _COMPILED.get(key)
+        if hit is not None and hit[3] is self._keep[0] and hit[4] is self._keep[1]:
+            _COMPILED.move_to_end(key)
+            self.compiled, self.host_outputs, self.memory = hit[:3]
+            self._per = per_device
+            return self.memory
         t0 = time.perf_counter()
         if self.host_outputs:
             out = NamedSharding(self.mesh, P("batch"), memory_kind="pinned_host")
@@ -251,6 +295,10 @@ class ChunkRunner:
             self.memory = self.compiled.memory_analysis()
         except Exception:  # noqa: BLE001 - not every backend reports it
             self.memory = None
+        self.compiles += 1
+        _COMPILED[key] = (self.compiled, self.host_outputs, self.memory, *self._keep)
+        while len(_COMPILED) > COMPILED_CACHE_SIZE:
+            _COMPILED.popitem(last=False)
         return self.memory
 
     @property
@@ -593,6 +641,8 @@ def sweep(
         "wall_s": time.perf_counter() - t_start,
         "run_s": run_s,
         "compile_s": runner.compile_s,
+        # "reused": the chunk function came from an earlier sweep of this task in this process.
+        "compiled": "compiled" if runner.compiles else ("reused" if runner.compiled is not None else "none"),
         "points_computed": computed,
         "chunks_computed": len(todo),
         "chunks_skipped": len(mine) - len(todo),
