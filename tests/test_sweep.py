@@ -742,3 +742,67 @@ def test_second_sweep_with_new_axis_values_compiles_nothing(tmp_path):
     other = dataclasses.replace(task, params=task.set(task.params, "controller.kd", 0.7))
     assert sweep(other, axes(-2.0), progress=False, variables=["ise"]).attrs["run"]["compiled"] == "compiled"
     assert sweep(task, axes(-2.0), progress=False, variables=["iae"]).attrs["run"]["compiled"] == "compiled"
+
+
+CORES_SCRIPT = """
+import sys
+from jaxctrl.sweep import use_cpu_cores
+n = use_cpu_cores(int(sys.argv[1]))
+import jax
+print("RESULT", n, jax.local_device_count(), use_cpu_cores(2))
+"""
+
+
+def test_use_cpu_cores_before_jax_starts_and_not_after(tmp_path):
+    """CPU cores become JAX devices in a fresh process; once JAX runs, or when XLA_FLAGS already
+    chooses a count, nothing changes."""
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    env["JAX_PLATFORMS"] = "cpu"
+
+    def run(extra, n):
+        res = subprocess.run(
+            [sys.executable, "-c", CORES_SCRIPT, str(n)],
+            cwd=REPO,
+            env={**env, **extra},
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert res.returncode == 0, res.stderr[-3000:]
+        return res.stdout.split("RESULT", 1)[1].split()
+
+    assert run({}, 3) == ["3", "3", "None"]
+    assert run({"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}, 3) == ["None", "2", "None"]
+
+
+def test_cli_cpu_devices_shards_over_cores(tmp_path):
+    """`jaxctrl sweep --cpu-devices 2` runs on two CPU devices; the data are those of one."""
+    task_file = tmp_path / "cheap.toml"
+    task_file.write_text(CHEAP)
+    env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
+    env["JAX_PLATFORMS"] = "cpu"
+    out = tmp_path / "two"
+    res = subprocess.run(
+        [sys.executable, "-m", "jaxctrl", "sweep", str(task_file), "--out", str(out), "--cpu-devices", "2"]
+        + ["--no-plot", "--no-progress"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["device"]["local_devices"] == 2
+    import xarray as xr
+
+    two = xr.open_zarr(str(out / "sweep.zarr")).load()
+    one = sweep(tasks.load(task_file), progress=False)
+    assert set(two.data_vars) == set(one.data_vars)
+    for v in one.data_vars:
+        x, y = np.asarray(two[v].values, float), np.asarray(one[v].values, float)
+        if v in ("stable", "classification", "switches"):
+            np.testing.assert_array_equal(x, y, err_msg=v)
+        else:  # another batch per device may round differently; the AR(2) fit amplifies it
+            rtol = 5e-2 if v in ("damping_ratio", "natural_frequency") else 2e-6
+            np.testing.assert_allclose(x, y, rtol=rtol, atol=1e-9, equal_nan=True, err_msg=v)

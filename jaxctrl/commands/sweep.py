@@ -54,8 +54,14 @@ def cmd_sweep(args) -> int:
     from pathlib import Path
 
     from jaxctrl import tasks
-    from jaxctrl.sweep import SweepError, sweep
+    from jaxctrl.sweep import SweepError, sweep, use_cpu_cores
 
+    if args.cpu_devices != "1":  # before JAX's first computation
+        try:
+            use_cpu_cores(None if args.cpu_devices == "auto" else int(args.cpu_devices))
+        except ValueError:
+            print(f"error: --cpu-devices {args.cpu_devices!r}: expected a count >= 1 or auto", file=sys.stderr)
+            return 2
     if args.distributed:
         _initialize_distributed(args)
     import jax
@@ -148,6 +154,13 @@ def register(sub):
     )
     s.add_argument("--chunk", type=int, metavar="N", help="most points per chunk (default from the memory budget)")
     s.add_argument("--memory-budget", metavar="SIZE", help="bytes per device for a chunk, e.g. 4GB (default measured)")
+    s.add_argument(
+        "--cpu-devices",
+        default="auto",
+        metavar="N",
+        help="CPU cores as JAX devices, the batch sharded over them (default auto: every available core; "
+        "1: one device); no effect on GPUs, or when XLA_FLAGS sets a count",
+    )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.add_argument("--no-plot", action="store_true", help="skip stability_map.png")
     s.add_argument("--json", action="store_true", help="print summary.json")

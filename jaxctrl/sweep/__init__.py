@@ -11,6 +11,7 @@ See ``docs/sweep.md`` for the ``[sweep]`` table, the store layout, masking and m
 """
 
 from jaxctrl.sweep._boundary import loop_stable, routh_stable, schur_stable, task_stable
+from jaxctrl.sweep._host import available_cores, use_cpu_cores
 from jaxctrl.sweep._layout import Layout, make_layout, process_chunks
 from jaxctrl.sweep._run import ChunkRunner, clean_metrics, default_budget, reduce_scenarios, sweep
 from jaxctrl.sweep._spec import Axis, SweepError, SweepSpec, parse
@@ -18,6 +19,7 @@ from jaxctrl.sweep._summary import best_point, summarize
 
 __all__ = [
     "Axis",
+    "available_cores",
     "ChunkRunner",
     "Layout",
     "SweepError",
@@ -35,4 +37,5 @@ __all__ = [
     "summarize",
     "sweep",
     "task_stable",
+    "use_cpu_cores",
 ]
