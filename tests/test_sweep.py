@@ -90,6 +90,13 @@ def _same(a, b, exact=True):
         np.testing.assert_array_equal(a[c].values, b[c].values)
 
 
+def _python(args, env, timeout=300) -> str:
+    """Run ``python ARGS`` from the repository in a fresh process; its stdout (must exit 0)."""
+    res = subprocess.run([sys.executable, *args], cwd=REPO, env=env, capture_output=True, text=True, timeout=timeout)
+    assert res.returncode == 0, res.stderr[-3000:]
+    return res.stdout
+
+
 # ----------------------------------------------------------------------------- spec and layout
 
 
@@ -400,16 +407,7 @@ def test_four_cpu_devices_give_the_data_of_one(tmp_path):
     task_file = tmp_path / "cheap.toml"
     task_file.write_text(CHEAP)
     env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=4", "JAX_PLATFORMS": "cpu"}
-    res = subprocess.run(
-        [sys.executable, "-c", SHARD_SCRIPT, str(task_file)],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
-    out = json.loads(res.stdout.split("RESULT", 1)[1])
+    out = json.loads(_python(["-c", SHARD_SCRIPT, str(task_file)], env).split("RESULT", 1)[1])
     assert out["n_devices"] == 4 and out["used"] == 4 and out["per_device"] == 37
     for v, r in out["same_batch"].items():
         assert r["bitwise"], (v, r)
@@ -760,16 +758,7 @@ def test_use_cpu_cores_before_jax_starts_and_not_after(tmp_path):
     env["JAX_PLATFORMS"] = "cpu"
 
     def run(extra, n):
-        res = subprocess.run(
-            [sys.executable, "-c", CORES_SCRIPT, str(n)],
-            cwd=REPO,
-            env={**env, **extra},
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
-        assert res.returncode == 0, res.stderr[-3000:]
-        return res.stdout.split("RESULT", 1)[1].split()
+        return _python(["-c", CORES_SCRIPT, str(n)], {**env, **extra}, timeout=120).split("RESULT", 1)[1].split()
 
     assert run({}, 3) == ["3", "3", "None"]
     assert run({"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}, 3) == ["None", "2", "None"]
@@ -782,16 +771,7 @@ def test_cli_cpu_devices_shards_over_cores(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_NUM_CPU_DEVICES")}
     env["JAX_PLATFORMS"] = "cpu"
     out = tmp_path / "two"
-    res = subprocess.run(
-        [sys.executable, "-m", "jaxctrl", "sweep", str(task_file), "--out", str(out), "--cpu-devices", "2"]
-        + ["--no-plot", "--no-progress"],
-        cwd=REPO,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert res.returncode == 0, res.stderr[-3000:]
+    _python(["-m", "jaxctrl", "sweep", str(task_file), "--out", str(out), "--cpu-devices", "2", "--no-plot"], env)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["device"]["local_devices"] == 2
     import xarray as xr
