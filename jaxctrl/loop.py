@@ -421,7 +421,7 @@ def rollout(
         n1 = 0 if plant.costly_observe else min(n_blocks, cfg.final_start // cfg.decimation)
         parts = []
         if n1:
-            early = carry0[:4] + (carry0[4]._replace(y_final_sum=None, e_final_sum=None),) + carry0[5:]
+            early = carry0[:4] + (M.without_final(carry0[4]),) + carry0[5:]
             carry, out = jax.lax.scan(block, early, jnp.arange(n1))
             carry = carry[:4] + (M.open_final(carry[4]),) + carry[5:]
             parts.append(out)

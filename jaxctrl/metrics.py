@@ -119,10 +119,7 @@ class MetricState(NamedTuple):
     diverged: jnp.ndarray  # (1,) bool
 
 
-def init_state(cfg: MetricConfig, y0, r0, u0, final: bool = True) -> MetricState:
-    """The streaming state before step 0. ``final=False`` leaves out the final-window sums
-    (``None``), for a loop that runs the steps before :attr:`MetricConfig.final_start` apart
-    and adds them with :func:`open_final` (two loop-carried arrays fewer for 95 % of the run)."""
+def init_state(cfg: MetricConfig, y0, r0, u0) -> MetricState:
     z = jnp.zeros_like(y0)
     ninf = jnp.full_like(y0, -jnp.inf)
     return MetricState(
@@ -136,16 +133,22 @@ def init_state(cfg: MetricConfig, y0, r0, u0, final: bool = True) -> MetricState
         dev_min=-ninf,
         peak=y0,
         peak_time=z,
-        y_final_sum=z if final else None,
-        e_final_sum=z if final else None,
+        y_final_sum=z,
+        e_final_sum=z,
         switches=jnp.zeros((1,), jnp.int32),
         prev_u=u0,
         diverged=jnp.zeros((1,), bool),
     )
 
 
+def without_final(s: MetricState) -> MetricState:
+    """``s`` without the final-window sums (``None``): for the steps before
+    :attr:`MetricConfig.final_start`, run apart so the loop does not carry them there."""
+    return s._replace(y_final_sum=None, e_final_sum=None)
+
+
 def open_final(s: MetricState) -> MetricState:
-    """``s`` with zero final-window sums where :func:`init_state` left them out."""
+    """``s`` with zero final-window sums where :func:`without_final` left them out."""
     if s.y_final_sum is not None:
         return s
     z = jnp.zeros_like(s.y0)
@@ -155,8 +158,8 @@ def open_final(s: MetricState) -> MetricState:
 def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> MetricState:
     """Fold in step ``k``: output ``y`` and reference ``r`` at ``t_k``, input ``u`` held on ``[t_k, t_k+1)``.
 
-    A state without final-window sums (``init_state(..., final=False)``) must not be given a
-    step at or after ``cfg.final_start``."""
+    A state without final-window sums (:func:`without_final`) must not be given a step at or
+    after ``cfg.final_start``."""
     dt = cfg.dt
     t = k * dt
     e = r - y
