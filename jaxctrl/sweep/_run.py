@@ -263,6 +263,13 @@ class ChunkRunner:
         from jax.sharding import NamedSharding
         from jax.sharding import PartitionSpec as P
 
+        key = (self._key, per_device, self.host_outputs)
+        hit = _COMPILED.get(key)
+        if hit is not None and hit[3] is self._keep[0] and hit[4] is self._keep[1]:
+            _COMPILED.move_to_end(key)
+            self.compiled, self.host_outputs, self.memory = hit[:3]
+            self._per = per_device
+            return self.memory
         fn = jax.shard_map(
             lambda start, *a: self._body(per_device, start, *a),
             mesh=self.mesh,
@@ -273,13 +280,6 @@ class ChunkRunner:
             check_vma=False,
         )
         start = jax.device_put(jnp.zeros((), jnp.int32), self.replicated)
-        key = (self._key, per_device, self.host_outputs)
-        hit = _COMPILED.get(key)
-        if hit is not None and hit[3] is self._keep[0] and hit[4] is self._keep[1]:
-            _COMPILED.move_to_end(key)
-            self.compiled, self.host_outputs, self.memory = hit[:3]
-            self._per = per_device
-            return self.memory
         t0 = time.perf_counter()
         if self.host_outputs:
             out = NamedSharding(self.mesh, P("batch"), memory_kind="pinned_host")
