@@ -139,7 +139,7 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     )
     check = None
     for label, variables in (("sweep: every metric", None), ("sweep: stable, classification, ise", ["ise"])):
-        best = None
+        best, compile_s = None, 0.0
         for _ in range(max(1, repeat - 1)):
             ds = sweep(
                 task,
@@ -152,13 +152,15 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
                 chunk=chunk,
             )
             r = ds.attrs["run"]
+            compile_s = max(compile_s, r["compile_s"])  # later repeats reuse the compiled function
             if best is None or r["run_s"] < best["run_s"]:
                 best = r
         rows.append(
             {
                 "name": label,
                 "seconds": best["run_s"],
-                "compile_s": best["compile_s"],
+                "compile_s": compile_s,
+                "compiled": best["compiled"],
                 "chunk_points": best["chunking"]["chunk_points"],
                 "n_chunks": best["n_chunks"],
             }
