@@ -430,7 +430,10 @@ def rollout(
         if n_blocks > n1:
             carry, out = jax.lax.scan(block, carry, jnp.arange(n1, n_blocks))
             parts.append(out)
-        ys, rs = (parts[0][i] if len(parts) == 1 else jnp.concatenate([p[i] for p in parts]) for i in range(2))
+        if len(parts) == 1:
+            ys, rs = parts[0]
+        else:  # the samples of both parts, in time order
+            ys, rs = (jnp.concatenate(z) for z in zip(*parts, strict=True))
         if n_ctrl > n_blocks * per:
             carry, _ = ticks(carry, n_blocks * per, n_ctrl - n_blocks * per)
         traj = None
