@@ -95,14 +95,15 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     from jax.sharding import PartitionSpec as P
 
     from jaxctrl.sweep import sweep
+    from jaxctrl.sweep._run import default_unroll
     from jaxctrl.sweep._summary import _device_info, _versions
 
     devices = jax.local_devices() if sharded else jax.local_devices()[:1]
-    if unroll is None:
-        unroll = 1 if devices[0].platform == "cpu" else 16
+    task = _task(steps, dt)
+    if unroll is None:  # the sweep's own default, for both sides
+        unroll = default_unroll(task, devices)
     axes, n1, n2 = _grid(batch)
     batch = n1 * n2
-    task = _task(steps, dt)
     kp, kd = np.meshgrid(np.linspace(1.0, 100.0, n1), np.linspace(0.5, 20.0, n2), indexing="ij")
     sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), P("batch"))
     pad = -batch % len(devices)
