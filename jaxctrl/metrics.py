@@ -196,41 +196,54 @@ def _first_time(cond, t):
 
 
 def _damping_ar2(z, valid, spacing):
-    """Damping ratio and natural frequency of the dominant mode of ``z`` (``(n,)``), AR(2) fit."""
-    z0, z1, z2 = z[:-2], z[1:-1], z[2:]
+    """Damping ratio and natural frequency of the dominant mode of ``z`` (``(n,)``), AR(2) fit.
+
+    The recurrence ``z[k+2] = a1 z[k+1] + a2 z[k]`` is fitted in its difference form,
+    ``d[k+2] = p z[k+1] + q d[k+1]`` with ``d[k] = z[k] - z[k-1]`` (``a1 = 1 + p + q``,
+    ``a2 = -q``), and its roots as ``lambda = 1 + mu``: a slow mode has ``lambda`` near 1,
+    where the plain normal equations (``z[k]`` and ``z[k+1]`` nearly collinear) lose every
+    digit in float32, while ``z`` and its differences stay well apart.
+    """
     m = (valid[:-2] & valid[1:-1] & valid[2:]).astype(z.dtype)
-    s11 = jnp.sum(m * z1 * z1)
-    s12 = jnp.sum(m * z1 * z0)
-    s22 = jnp.sum(m * z0 * z0)
-    b1 = jnp.sum(m * z2 * z1)
-    b2 = jnp.sum(m * z2 * z0)
-    det = s11 * s22 - s12 * s12
+    scale = jnp.max(jnp.where(valid, jnp.abs(z), 0.0))  # the sums of 4th powers stay finite
+    z = z / jnp.where(scale > 0, scale, 1.0)
+    z1, d1, d2 = z[1:-1], z[1:-1] - z[:-2], z[2:] - z[1:-1]
+    szz = jnp.sum(m * z1 * z1)
+    szd = jnp.sum(m * z1 * d1)
+    sdd = jnp.sum(m * d1 * d1)
+    bz = jnp.sum(m * d2 * z1)
+    bd = jnp.sum(m * d2 * d1)
+    det = szz * sdd - szd * szd
     enough = jnp.sum(m) >= 4
-    degenerate = (det <= 1e-6 * s11 * s22) | ~enough
+    degenerate = (det <= 1e-6 * szz * sdd) | ~enough
     safe_det = jnp.where(degenerate, 1.0, det)
-    a1 = (b1 * s22 - b2 * s12) / safe_det
-    a2 = (s11 * b2 - s12 * b1) / safe_det
-    disc = a1 * a1 + 4.0 * a2
+    p = (bz * sdd - bd * szd) / safe_det
+    q = (szz * bd - szd * bz) / safe_det
+    # lambda^2 - a1 lambda - a2 = 0  <=>  mu^2 + c mu - p = 0 with c = 1 - p - q.
+    c = 1.0 - p - q
+    disc = c * c + 4.0 * p  # = a1^2 + 4 a2
     sq = jnp.sqrt(jnp.abs(disc))
-    # Complex pair (disc < 0): lambda = (a1 +- i sq) / 2.
-    mag = jnp.sqrt(jnp.maximum(-a2, 1e-30))
-    ang = jnp.arctan2(sq, a1)
-    re_c, im_c = jnp.log(mag), ang
+    # Complex pair (disc < 0): |lambda|^2 = -a2 = q, arg lambda = atan2(sq / 2, 1 - c / 2).
+    re_c = 0.5 * jnp.log(jnp.maximum(q, 1e-30))
+    im_c = jnp.arctan2(0.5 * sq, 1.0 - 0.5 * c)
     zeta_c = -re_c / jnp.sqrt(re_c**2 + im_c**2 + 1e-30)
     wn_c = jnp.sqrt(re_c**2 + im_c**2) / spacing
-    # Real pair: lambda_1,2 = (a1 +- sq) / 2; a negative root is an oscillation at Nyquist.
-    l1, l2 = (a1 + sq) / 2.0, (a1 - sq) / 2.0
+    # Real pair: the larger |mu| from the formula, the smaller from mu1 mu2 = -p (no cancellation).
+    mu_big = -0.5 * (c + jnp.where(c >= 0, sq, -sq))
+    mu_small = -p / jnp.where(mu_big == 0, 1.0, mu_big)
 
-    def cont(lam):
-        re = jnp.log(jnp.maximum(jnp.abs(lam), 1e-30))
+    def cont(mu):
+        lam = 1.0 + mu
+        # log|lambda| = log1p(mu) for lambda > 0, exact for a slow mode.
+        re = jnp.where(lam > 0, jnp.log1p(jnp.maximum(mu, -1.0 + 1e-30)), jnp.log(jnp.maximum(jnp.abs(lam), 1e-30)))
         im = jnp.where(lam < 0, jnp.pi, 0.0)
-        return re, im
+        return re, im, lam
 
-    r1, i1 = cont(l1)
-    r2, i2 = cont(l2)
+    r1, i1, l1 = cont(mu_big)
+    r2, i2, l2 = cont(mu_small)
     prod = jnp.sqrt(jnp.maximum(jnp.abs(r1 * r2), 1e-30))
     # Two real decaying modes: overdamped, zeta >= 1. Magnitudes, because a fitted root a hair
-    # above 1 (a very slow mode in float32) must not flip the sign; growth is judged elsewhere.
+    # above 1 (a very slow mode) must not flip the sign; growth is judged elsewhere.
     zeta_rr = (jnp.abs(r1) + jnp.abs(r2)) / (2.0 * prod)
     wn_rr = prod / spacing
     # Dominant (slowest) root for a pair with an oscillatory negative root.
@@ -242,9 +255,11 @@ def _damping_ar2(z, valid, spacing):
     wn_r = jnp.where(negative, wn_neg, wn_rr)
     zeta = jnp.where(disc < 0, zeta_c, zeta_r)
     wn = jnp.where(disc < 0, wn_c, wn_r)
-    # First-order (or too short) transients: one real mode, no oscillation.
-    lam1 = b1 / jnp.where(s11 > 0, s11, 1.0)
-    wn1 = -jnp.log(jnp.clip(jnp.abs(lam1), 1e-30, None)) / spacing
+    # First-order (or too short) transients: one real mode, d[k+1] = mu z[k], no oscillation.
+    mu1 = bz / jnp.where(szz > 0, szz, 1.0)
+    lam1 = 1.0 + mu1
+    wn1 = -jnp.where(lam1 > 0, jnp.log1p(jnp.maximum(mu1, -1.0 + 1e-30)), jnp.log(jnp.maximum(jnp.abs(lam1), 1e-30)))
+    wn1 = wn1 / spacing
     zeta = jnp.where(degenerate, jnp.inf, zeta)
     wn = jnp.where(degenerate, jnp.where(enough, wn1, 0.0), wn)
     return zeta, wn, jnp.sum(m)

@@ -64,6 +64,27 @@ def test_second_order_overshoot_and_damping(zeta):
     assert jc.CLASSES[int(m["classification"][0])] == "underdamped"
 
 
+@pytest.mark.parametrize("zeta", [0.05, 0.3, 0.7, 0.95, 1.05, 1.5, 3.0])
+@pytest.mark.parametrize("wn_h", [0.02, 0.08, 0.4])
+def test_damping_fit_of_slow_modes_in_float32(zeta, wn_h):
+    # The AR(2) fit behind damping_ratio / natural_frequency, on 64 float32 samples of a mode
+    # sampled slowly (w_n h = 0.02: both discrete roots within 2 % of 1). The plain normal
+    # equations lost every digit there (zeta 0.7 read as 0.29, 0.95 as inf); the difference
+    # form keeps them.
+    from jaxctrl import metrics as M
+
+    h, wn = 0.04, wn_h / 0.04
+    t = np.arange(64) * h
+    if zeta < 1:
+        z = np.exp(-zeta * wn * t) * np.cos(wn * math.sqrt(1 - zeta**2) * t)
+    else:
+        root = math.sqrt(zeta**2 - 1)
+        z = np.exp(-wn * (zeta - root) * t) - 0.5 * np.exp(-wn * (zeta + root) * t)
+    fit_zeta, fit_wn, _ = M._damping_ar2(jnp.asarray(z, jnp.float32), jnp.ones(64, bool), h)
+    np.testing.assert_allclose(float(fit_zeta), zeta, rtol=5e-3)
+    np.testing.assert_allclose(float(fit_wn), wn, rtol=5e-3)
+
+
 def test_msd_lecture_exercise_natural_and_pd():
     # m = 1, k = 1e4, b = 10: w0 = 100 rad/s, zeta = 0.05 (underdamped); PD kp = 3e4, kd = 390
     # makes w_n = 200 rad/s and zeta = 1.
