@@ -416,7 +416,7 @@ def test_four_cpu_devices_give_the_data_of_one(tmp_path):
         if v in ("stable", "classification", "switches"):
             assert r["bitwise"], (v, r)
         elif v in ("damping_ratio", "natural_frequency"):
-            assert r["rel"] < 5e-2, (v, r)  # float32 least-squares fit: amplifies 1-ulp input changes
+            assert r["rel"] < 1e-4, (v, r)  # float32 least-squares fit: ~100x a 1-ulp input change
         else:
             assert r["rel"] < 2e-6, (v, r)
 
@@ -784,5 +784,5 @@ def test_cli_cpu_devices_shards_over_cores(tmp_path):
         if v in ("stable", "classification", "switches"):
             np.testing.assert_array_equal(x, y, err_msg=v)
         else:  # another batch per device may round differently; the AR(2) fit amplifies it
-            rtol = 5e-2 if v in ("damping_ratio", "natural_frequency") else 2e-6
+            rtol = 1e-4 if v in ("damping_ratio", "natural_frequency") else 2e-6
             np.testing.assert_allclose(x, y, rtol=rtol, atol=1e-9, equal_nan=True, err_msg=v)
