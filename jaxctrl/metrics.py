@@ -198,16 +198,21 @@ def _first_time(cond, t):
 def _damping_ar2(z, valid, spacing):
     """Damping ratio and natural frequency of the dominant mode of ``z`` (``(n,)``), AR(2) fit.
 
-    The recurrence ``z[k+2] = a1 z[k+1] + a2 z[k]`` is fitted in its difference form,
-    ``d[k+2] = p z[k+1] + q d[k+1]`` with ``d[k] = z[k] - z[k-1]`` (``a1 = 1 + p + q``,
-    ``a2 = -q``), and its roots as ``lambda = 1 + mu``: a slow mode has ``lambda`` near 1,
-    where the plain normal equations (``z[k]`` and ``z[k+1]`` nearly collinear) lose every
-    digit in float32, while ``z`` and its differences stay well apart.
+    The recurrence ``z[k+2] = a1 z[k+1] + a2 z[k] + c0`` is fitted with a constant ``c0``: an
+    offset of the final value (a slow mode not died out within the horizon) is absorbed there
+    instead of entering as a root at 1 (which made heavily overdamped loops read as critically
+    or underdamped). It is solved in difference form, ``d[k+2] = p z[k+1] + q d[k+1] + c0`` with
+    ``d[k] = z[k] - z[k-1]`` (``a1 = 1 + p + q``, ``a2 = -q``), with roots ``lambda = 1 + mu``:
+    a slow mode has ``lambda`` near 1, where the plain normal equations (``z[k]`` and
+    ``z[k+1]`` nearly collinear) lose every digit in float32.
     """
     m = (valid[:-2] & valid[1:-1] & valid[2:]).astype(z.dtype)
     scale = jnp.max(jnp.where(valid, jnp.abs(z), 0.0))  # the sums of 4th powers stay finite
     z = z / jnp.where(scale > 0, scale, 1.0)
     z1, d1, d2 = z[1:-1], z[1:-1] - z[:-2], z[2:] - z[1:-1]
+    # The constant term: least squares on the centred variables.
+    nm = jnp.maximum(jnp.sum(m), 1.0)
+    z1, d1, d2 = (v - jnp.sum(m * v) / nm for v in (z1, d1, d2))
     szz = jnp.sum(m * z1 * z1)
     szd = jnp.sum(m * z1 * d1)
     sdd = jnp.sum(m * d1 * d1)
@@ -255,7 +260,7 @@ def _damping_ar2(z, valid, spacing):
     wn_r = jnp.where(negative, wn_neg, wn_rr)
     zeta = jnp.where(disc < 0, zeta_c, zeta_r)
     wn = jnp.where(disc < 0, wn_c, wn_r)
-    # First-order (or too short) transients: one real mode, d[k+1] = mu z[k], no oscillation.
+    # First-order (or too short) transients: one real mode, d[k+1] = mu z[k] + c0, no oscillation.
     mu1 = bz / jnp.where(szz > 0, szz, 1.0)
     lam1 = 1.0 + mu1
     wn1 = -jnp.where(lam1 > 0, jnp.log1p(jnp.maximum(mu1, -1.0 + 1e-30)), jnp.log(jnp.maximum(jnp.abs(lam1), 1e-30)))

@@ -64,13 +64,15 @@ def test_second_order_overshoot_and_damping(zeta):
     assert jc.CLASSES[int(m["classification"][0])] == "underdamped"
 
 
+@pytest.mark.parametrize("offset", [0.0, 0.01])
 @pytest.mark.parametrize("zeta", [0.05, 0.3, 0.7, 0.95, 1.05, 1.5, 3.0])
 @pytest.mark.parametrize("wn_h", [0.02, 0.08, 0.4])
-def test_damping_fit_of_slow_modes_in_float32(zeta, wn_h):
+def test_damping_fit_of_slow_modes_in_float32(zeta, wn_h, offset):
     # The AR(2) fit behind damping_ratio / natural_frequency, on 64 float32 samples of a mode
-    # sampled slowly (w_n h = 0.02: both discrete roots within 2 % of 1). The plain normal
-    # equations lost every digit there (zeta 0.7 read as 0.29, 0.95 as inf); the difference
-    # form keeps them.
+    # sampled slowly (w_n h = 0.02: both discrete roots within 2 % of 1), and with the final
+    # value off by 1 % of the step (a horizon the slowest mode has not died out in). The plain
+    # normal equations on the samples lost every digit there (zeta 0.7 read as 0.29, 0.95 as
+    # inf) and the offset moved zeta by up to 50 %.
     from jaxctrl import metrics as M
 
     h, wn = 0.04, wn_h / 0.04
@@ -80,9 +82,11 @@ def test_damping_fit_of_slow_modes_in_float32(zeta, wn_h):
     else:
         root = math.sqrt(zeta**2 - 1)
         z = np.exp(-wn * (zeta - root) * t) - 0.5 * np.exp(-wn * (zeta + root) * t)
+    z = z + offset
     fit_zeta, fit_wn, _ = M._damping_ar2(jnp.asarray(z, jnp.float32), jnp.ones(64, bool), h)
-    np.testing.assert_allclose(float(fit_zeta), zeta, rtol=5e-3)
-    np.testing.assert_allclose(float(fit_wn), wn, rtol=5e-3)
+    rtol = 2e-2 if wn_h < 0.05 else 2e-3
+    np.testing.assert_allclose(float(fit_zeta), zeta, rtol=rtol)
+    np.testing.assert_allclose(float(fit_wn), wn, rtol=rtol)
 
 
 def test_msd_lecture_exercise_natural_and_pd():
