@@ -19,10 +19,13 @@ metric is exact at every physics step.
 Stability: a rollout is ``stable`` unless its output blew past the guard (``blowup``, the loop
 then freezes the state so no inf / NaN is produced) or its error to the reference grew over the
 horizon: the largest ``|r - y|`` in the last quarter is more than ``growth`` times the largest in
-the first quarter (and above a small floor). Both limits of a horizon-based rule apply: a loop
-whose growth over the horizon stays below ``growth`` is called stable, and an error that starts
-at zero and rises slowly to an offset (a very slow stable loop that begins on its reference)
-can be called unstable; lengthen the horizon to decide such points.
+the first quarter, or the swing of ``r - y`` (largest minus smallest) in the last quarter more
+than ``growth`` times the swing in the first (an oscillation growing about a large offset), each
+above a small floor. Both limits of a horizon-based rule apply: a loop whose growth over the
+horizon stays below ``growth`` is called stable, and an error that starts at zero and rises
+slowly to an offset (a very slow stable loop that begins on its reference) or a swing that
+builds up late (resonance, a large late reference step) can be called unstable; lengthen the
+horizon to decide such points.
 
 Classification (codes in :data:`CLASSES`): ``unstable``; ``oscillating`` when the error keeps
 crossing its final value with an amplitude that does not decay (late amplitude at least half of
@@ -415,6 +418,11 @@ def _assemble(cfg, s, yf, ef, ef_class, t, ys, rs):
     err_first, err_last = jnp.max(ae[:q], axis=0), jnp.max(ae[n - q :], axis=0)
     floor = cfg.atol + 1e-4 * (jnp.max(jnp.abs(rs), axis=0) + jnp.abs(s.y0))
     growing = (err_last > cfg.growth * err_first) & (err_last > floor)
+    # The swing (peak to peak) of the error too: an oscillation growing about a large offset (a
+    # loop without integral action) hardly moves the largest |r - y|.
+    swing_first = jnp.max(es[:q], axis=0) - jnp.min(es[:q], axis=0)
+    swing_last = jnp.max(es[n - q :], axis=0) - jnp.min(es[n - q :], axis=0)
+    growing = growing | ((swing_last > cfg.growth * swing_first) & (swing_last > floor))
     # The guard freezes the state before |y| passes `blowup` or turns NaN, so a run that never
     # diverged has finite outputs at every step: finite samples are the whole check (and the
     # final-window sum stays out of a loop that returns `stable` alone).

@@ -253,9 +253,9 @@ def test_msd_kp_kd_map_damping_classes_agree_with_closed_form():
     zeta = (10.0 + kd) / (2.0 * np.sqrt(1e4 + kp))
     cls = ds.classification.values
     code = {n: i for i, n in enumerate(jc.CLASSES)}
-    # Kd = -25 (zeta = -0.07) grows less than 2x over the horizon: called stable (the documented
-    # limit of the horizon rule); every column further out is unstable, none inside.
-    assert (cls[zeta < -0.1] == code["unstable"]).all() and not (cls[zeta > 0] == code["unstable"]).any()
+    # At Kd = -25 (zeta = -0.07) the oscillation grows ~9x over the horizon about an offset of
+    # 0.9 (no integral action), which the largest |r - y| hardly shows; its swing does.
+    np.testing.assert_array_equal(cls == code["unstable"], zeta < 0)
     expected = np.select(
         [zeta < 0.95, zeta <= 1.05], [code["underdamped"], code["critically_damped"]], code["overdamped"]
     )
