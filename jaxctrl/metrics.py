@@ -198,6 +198,12 @@ def _first_time(cond, t):
     return jnp.where(jnp.any(cond, axis=0), t[idx], jnp.inf)
 
 
+def _log_abs_1p(mu):
+    """``log|1 + mu|``, through ``log1p`` where ``1 + mu > 0`` (exact for a root near 1)."""
+    lam = 1.0 + mu
+    return jnp.where(lam > 0, jnp.log1p(jnp.maximum(mu, -1.0 + 1e-30)), jnp.log(jnp.maximum(jnp.abs(lam), 1e-30)))
+
+
 def _damping_ar2(z, valid, spacing):
     """Damping ratio and natural frequency of the dominant mode of ``z`` (``(n,)``), AR(2) fit.
 
@@ -242,10 +248,7 @@ def _damping_ar2(z, valid, spacing):
 
     def cont(mu):
         lam = 1.0 + mu
-        # log|lambda| = log1p(mu) for lambda > 0, exact for a slow mode.
-        re = jnp.where(lam > 0, jnp.log1p(jnp.maximum(mu, -1.0 + 1e-30)), jnp.log(jnp.maximum(jnp.abs(lam), 1e-30)))
-        im = jnp.where(lam < 0, jnp.pi, 0.0)
-        return re, im, lam
+        return _log_abs_1p(mu), jnp.where(lam < 0, jnp.pi, 0.0), lam
 
     r1, i1, l1 = cont(mu_big)
     r2, i2, l2 = cont(mu_small)
@@ -264,10 +267,7 @@ def _damping_ar2(z, valid, spacing):
     zeta = jnp.where(disc < 0, zeta_c, zeta_r)
     wn = jnp.where(disc < 0, wn_c, wn_r)
     # First-order (or too short) transients: one real mode, d[k+1] = mu z[k] + c0, no oscillation.
-    mu1 = bz / jnp.where(szz > 0, szz, 1.0)
-    lam1 = 1.0 + mu1
-    wn1 = -jnp.where(lam1 > 0, jnp.log1p(jnp.maximum(mu1, -1.0 + 1e-30)), jnp.log(jnp.maximum(jnp.abs(lam1), 1e-30)))
-    wn1 = wn1 / spacing
+    wn1 = -_log_abs_1p(bz / jnp.where(szz > 0, szz, 1.0)) / spacing
     zeta = jnp.where(degenerate, jnp.inf, zeta)
     wn = jnp.where(degenerate, jnp.where(enough, wn1, 0.0), wn)
     return zeta, wn, jnp.sum(m)
