@@ -276,8 +276,9 @@ def _damping_ar2(z, valid, spacing):
 def _damping(z, valid, spacing, base=1, points=64, lo=0.15, hi=2.0):
     """AR(2) damping of ``z`` (``(n,)``) from ``points`` samples gathered at a chosen stride.
 
-    Closely spaced samples make the AR(2) problem ill-conditioned (both roots near 1, worst in
-    float32); widely spaced ones alias an oscillation. The coarsest stride (a multiple of
+    Closely spaced samples put both roots near 1, where even the difference form of
+    :func:`_damping_ar2` keeps fewer digits (about 2 % at ``w_n * spacing = 0.02`` in float32);
+    widely spaced ones alias an oscillation. The coarsest stride (a multiple of
     ``base``) spreads ``points`` samples over the valid transient; strides 4 and 16 times finer
     are fitted too, and the coarsest whose estimated ``w_n * spacing`` lies in ``[lo, hi]`` wins
     (finer strides are only needed when an oscillation aliases at the coarse one).
