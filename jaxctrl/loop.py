@@ -43,6 +43,7 @@ from jaxctrl._types import Controller, Element, Plant, Signal
 from jaxctrl.elements import identity, takes_output
 
 RECORD = ("metrics", "trajectory", "both")
+GUARDS = ("step", "sample")
 DRIFT_SHAPES = ("linear", "exponential")
 INTERPOLATIONS = ("piecewise_constant", "linear")
 
@@ -282,6 +283,7 @@ def rollout(
     blowup: float = 1e6,
     unroll: int = 1,
     metrics: tuple[str, ...] | None = None,
+    guard: str = "step",
 ) -> Result:
     """Simulate ``steps`` physics steps of ``dt`` seconds.
 
@@ -299,12 +301,25 @@ def rollout(
         keep 1 on CPUs, where XLA may recompute an unrolled block once per output).
       metrics: names of the metrics to return (default all, :data:`jaxctrl.metrics.METRIC_NAMES`);
         the work of the others is pruned from the compiled loop, which matters in large sweeps.
+      guard: where the ``blowup`` guard is checked. ``"step"`` (default): after every physics
+        step; the state freezes at the last step within the guard. ``"sample"`` (``record=
+        "metrics"`` only): at the end of every metric sample block (``decimation`` steps) and of
+        the tail; a block that ends past the guard or NaN is undone as a whole (state, controller
+        and metric accumulators back to the block's start, then frozen). A run that never trips
+        the guard gives the same numbers either way; ``"sample"`` drops the guard's per-step
+        arithmetic (a tenth or more of a small plant's step: what :func:`jaxctrl.sweep` uses).
+        Do not differentiate through a ``"sample"`` rollout that trips the guard: the undone
+        block may hold inf, whose zero cotangent is NaN.
 
     Returns:
       ``Result(metrics, trajectory)``; the one not recorded is ``None``.
     """
     if record not in RECORD:
         raise ValueError(f"record must be one of {RECORD}, got {record!r}")
+    if guard not in GUARDS:
+        raise ValueError(f"guard must be one of {GUARDS}, got {guard!r}")
+    if guard == "sample" and record != "metrics":
+        raise ValueError(f"guard='sample' needs record='metrics' (a trajectory is guarded every step), got {record!r}")
     if metrics is not None and not metrics:
         raise ValueError("metrics must name at least one metric (or be None for all)")
     n_sub = control_every(dt, control_period)
@@ -354,6 +369,20 @@ def rollout(
     def output(x, y, t):
         return y if keep_y else plant.observe(plant_params_at(t), x)
 
+    step_guard = guard == "step"
+
+    def guarded(run, carry, t_end):
+        """``run(carry)``, undone as a whole if it ends past the guard or NaN (``guard="sample"``)."""
+        new = run(carry)
+        if step_guard:
+            return new
+        ms = carry[4]
+        y_end = output(new[0], new[5], t_end)
+        bad = ~jnp.all(jnp.abs(y_end) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
+        frozen = carry[:4] + (ms._replace(diverged=bad),) + carry[5:]
+        new = new[:4] + (new[4]._replace(diverged=bad),) + new[5:]
+        return jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), frozen, new)
+
     def physics(carry, j, u_cmd, y_meas):
         x, a_state, ms, y = carry
         t = j * dt
@@ -366,12 +395,15 @@ def rollout(
             u, a_state = act.apply(pa, a_state, u_cmd, dt)
         pp_t = plant_params_at(t)
         x_new = plant.step(pp_t, x, u, d, dt)
-        y_new = plant.observe(pp_t, x_new)
-        # (1,), like the (1,) signals of a SISO loop: every value in the loop keeps one shape and
-        # XLA fuses an unrolled block into one kernel (a () flag splits it; see plants._state).
-        bad = ~jnp.all(jnp.abs(y_new) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
-        x_new = jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), x, x_new)
-        y_new = jnp.where(bad, y, y_new) if keep_y else None
+        y_new = plant.observe(pp_t, x_new) if keep_y or step_guard else None
+        if step_guard:
+            # (1,), like the (1,) signals of a SISO loop: every value in the loop keeps one shape and
+            # XLA fuses an unrolled block into one kernel (a () flag splits it; see plants._state).
+            bad = ~jnp.all(jnp.abs(y_new) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
+            x_new = jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), x, x_new)
+            y_new = jnp.where(bad, y, y_new) if keep_y else None
+        else:  # checked once per sample block (see `guarded`)
+            bad = jnp.zeros((1,), bool)
         ms = M.update_state(cfg, ms, j, y[:nr], r, u, bad)
         out = Trajectory(t, y, y_meas, r, u_cmd, u, d) if full else None
         return (x_new, a_state, ms, y_new), out
@@ -411,7 +443,7 @@ def rollout(
             t = (b * cfg.decimation) * dt
             y = output(carry[0], carry[5], t)[:nr]
             r = reference.value(pr, t)
-            carry, _ = ticks(carry, b * per, per)
+            carry = guarded(lambda c: ticks(c, b * per, per)[0], carry, ((b + 1) * cfg.decimation) * dt)
             return carry, (y, r)
 
         # The final-window sums are not carried through the sample blocks that end before the
@@ -435,7 +467,8 @@ def rollout(
         else:  # the samples of both parts, in time order
             ys, rs = (jnp.concatenate(z) for z in zip(*parts, strict=True))
         if n_ctrl > n_blocks * per:
-            carry, _ = ticks(carry, n_blocks * per, n_ctrl - n_blocks * per)
+            rest = n_ctrl - n_blocks * per
+            carry = guarded(lambda c: ticks(c, n_blocks * per, rest)[0], carry, steps * dt)
         traj = None
     mets = None
     if record != "trajectory":

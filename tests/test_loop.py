@@ -157,16 +157,43 @@ def test_integral_metrics(x64):
     np.testing.assert_allclose(float(m["max_abs_error"][0]), np.max(np.abs(e)), rtol=1e-12)
 
 
-def test_unstable_loop_stays_finite():
+@pytest.mark.parametrize("guard", ["step", "sample"])
+@pytest.mark.parametrize("a", [1.0, 300.0])  # 300: overflows to inf within one sample block
+def test_unstable_loop_stays_finite(guard, a):
     # Positive feedback through a negative gain: exponential divergence, guarded.
-    plant = jc.plants.first_order(a=1.0, b=1.0)
+    plant = jc.plants.first_order(a=a, b=1.0)
     system = jc.closed_loop(plant, jc.controllers.p(0.5))
     ref = jc.signals.step(1.0)
-    m = jc.rollout(system, jc.default_params(system, ref), ref, 5000, 1e-2).metrics
+    m = jc.rollout(system, jc.default_params(system, ref), ref, 5000, 1e-2, metric_samples=16, guard=guard).metrics
     assert not bool(m["stable"])
     assert jc.CLASSES[int(m["classification"][0])] == "unstable"
-    for k in ("iae", "ise", "itae", "effort", "overshoot", "steady_state", "peak"):
+    for k in ("iae", "ise", "itae", "effort", "overshoot", "undershoot", "steady_state", "peak", "max_abs_error"):
         assert np.all(np.isfinite(np.asarray(m[k]))), k
+
+
+def test_sample_guard_gives_the_step_guard_numbers_where_it_does_not_trip(msd):
+    """guard="sample" (the sweep's) drops the per-step check: the same metrics, bit for bit, for
+    every point that stays within the guard; the same stable flag everywhere."""
+    system, ref, params = msd
+    kp, kd = np.meshgrid(np.linspace(-40.0, 100.0, 36), np.linspace(-25.0, 20.0, 30))
+
+    def run(guard):
+        def point(a, b):
+            p = {**params, "controller": {**params["controller"], "kp": a, "kd": b}}
+            return jc.rollout(system, p, ref, 1200, 1e-3, metric_samples=16, guard=guard).metrics
+
+        return jax.jit(jax.vmap(point))(jnp.asarray(kp.ravel(), jnp.float32), jnp.asarray(kd.ravel(), jnp.float32))
+
+    step, sample = run("step"), run("sample")
+    stable = np.asarray(step["stable"])
+    assert 0.2 < stable.mean() < 0.9
+    np.testing.assert_array_equal(np.asarray(sample["stable"]), stable)
+    for k in step:
+        np.testing.assert_array_equal(np.asarray(sample[k])[stable], np.asarray(step[k])[stable], err_msg=k)
+    with pytest.raises(ValueError, match="guard='sample' needs record='metrics'"):
+        jc.rollout(system, params, ref, 100, 1e-3, record="trajectory", guard="sample")
+    with pytest.raises(ValueError, match="guard must be one of"):
+        jc.rollout(system, params, ref, 100, 1e-3, guard="block")
 
 
 def test_slow_stable_convergence_not_unstable():

@@ -127,7 +127,9 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     # the difference to the sweep rows.
     def point(kp_, kd_):
         p = {**task.params, "controller": {**task.params["controller"], "kp": kp_, "kd": kd_}}
-        m = task.run(p, metric_samples=metric_samples, unroll=unroll, metrics=("stable", "classification", "ise"))
+        m = task.run(
+            p, metric_samples=metric_samples, unroll=unroll, metrics=("stable", "classification", "ise"), guard="sample"
+        )
         return m.metrics["stable"], m.metrics["classification"], m.metrics["ise"]
 
     loop = jax.jit(jax.vmap(point), out_shardings=sharding)

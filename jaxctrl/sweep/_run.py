@@ -117,7 +117,11 @@ def _point_function(task, spec: SweepSpec, metric_samples: int, unroll: int):
     ops = tuple(a.reduce for a in scen)
 
     def one(p):
-        m = task.run(p, record="metrics", metric_samples=metric_samples, unroll=unroll, metrics=wanted).metrics
+        # The guard once per sample block: a sweep is not differentiated, and a point that trips
+        # it is masked anyway (the same numbers as guard="step" for every point that does not).
+        m = task.run(
+            p, record="metrics", metric_samples=metric_samples, unroll=unroll, metrics=wanted, guard="sample"
+        ).metrics
         m = clean_metrics(m, horizon)
         return {k: v for k, v in m.items() if k in keep}
 
