@@ -95,13 +95,14 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     from jax.sharding import PartitionSpec as P
 
     from jaxctrl.sweep import sweep
-    from jaxctrl.sweep._run import default_unroll
+    from jaxctrl.sweep._run import default_unroll, sweep_guard
     from jaxctrl.sweep._summary import _device_info, _versions
 
     devices = jax.local_devices() if sharded else jax.local_devices()[:1]
     task = _task(steps, dt)
     if unroll is None:  # the sweep's own default, for both sides
         unroll = default_unroll(task, devices)
+    guard = sweep_guard(task, metric_samples, unroll)  # the sweep's loop, for the rollout row
     axes, n1, n2 = _grid(batch)
     batch = n1 * n2
     kp, kd = np.meshgrid(np.linspace(1.0, 100.0, n1), np.linspace(0.5, 20.0, n2), indexing="ij")
@@ -128,7 +129,7 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     def point(kp_, kd_):
         p = {**task.params, "controller": {**task.params["controller"], "kp": kp_, "kd": kd_}}
         m = task.run(
-            p, metric_samples=metric_samples, unroll=unroll, metrics=("stable", "classification", "ise"), guard="sample"
+            p, metric_samples=metric_samples, unroll=unroll, metrics=("stable", "classification", "ise"), guard=guard
         )
         return m.metrics["stable"], m.metrics["classification"], m.metrics["ise"]
 
@@ -183,6 +184,7 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
             "steps": steps,
             "dt": dt,
             "unroll": unroll,
+            "guard": guard,
             "metric_samples": metric_samples,
             "sharded": sharded,
             "repeat": repeat,
@@ -201,7 +203,7 @@ def _table(res):
     c, d = res["config"], res["device"]
     lines = [
         f"device: {d['kind']} ({d['platform']}) x {d['local_devices']}; batch {c['batch']:,}, {c['steps']} steps, "
-        f"unroll {c['unroll']}, metric_samples {c['metric_samples']}, {c['dtype']}",
+        f"unroll {c['unroll']}, guard {c['guard']}, metric_samples {c['metric_samples']}, {c['dtype']}",
         f"{'':44s} {'seconds':>9s} {'point-steps/s':>14s} {'vs bare':>8s}",
     ]
     for r in res["results"]:

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxctrl.loop import control_every
 from jaxctrl.metrics import METRIC_NAMES
 from jaxctrl.sweep._layout import Layout, make_layout, process_chunks
 from jaxctrl.sweep._spec import FLOAT_METRICS, SweepError, SweepSpec, parse
@@ -107,6 +108,28 @@ def reduce_scenarios(m: dict, counts: tuple[int, ...], ops: tuple[str, ...]) -> 
     return out
 
 
+SAMPLE_GUARD_MIN_BLOCK = 32  # physics steps per sample block (see sweep_guard)
+
+
+def sweep_guard(task, metric_samples: int, unroll: int) -> str:
+    """The rollout guard of a sweep: ``"sample"`` where it is cheaper than ``"step"``.
+
+    A sweep is not differentiated and masks every point that trips the guard, so checking it
+    once per sample block (:func:`jaxctrl.rollout`'s ``guard="sample"``) gives the same numbers
+    for every other point and drops the per-step check. Undoing a block keeps its start state
+    alive: free where the block is one unrolled kernel (``unroll > 1``, accelerators), a copy of
+    the carry per block in a rolled loop (CPUs), paid back only by blocks of
+    :data:`SAMPLE_GUARD_MIN_BLOCK` steps or more (measured on a 2-core x86 host, 32k points of
+    the PID benchmark: 14 % faster at 63-step blocks with three metrics, even with every
+    metric; 20 % slower with every metric at 8-step blocks).
+    """
+    from jaxctrl.metrics import MetricConfig
+
+    n_sub = control_every(task.dt, task.control_period)
+    block = MetricConfig.for_rollout(task.steps, task.dt, metric_samples, n_sub).decimation
+    return "sample" if unroll > 1 or block >= SAMPLE_GUARD_MIN_BLOCK else "step"
+
+
 def _point_function(task, spec: SweepSpec, metric_samples: int, unroll: int):
     """``(base, grid values, sampled values, scenario tables) -> metrics`` of one point."""
     horizon = task.steps * task.dt
@@ -115,12 +138,11 @@ def _point_function(task, spec: SweepSpec, metric_samples: int, unroll: int):
     scen = spec.scenario_axes
     counts = tuple(int(a.values.size) for a in scen)
     ops = tuple(a.reduce for a in scen)
+    guard = sweep_guard(task, metric_samples, unroll)
 
     def one(p):
-        # The guard once per sample block: a sweep is not differentiated, and a point that trips
-        # it is masked anyway (the same numbers as guard="step" for every point that does not).
         m = task.run(
-            p, record="metrics", metric_samples=metric_samples, unroll=unroll, metrics=wanted, guard="sample"
+            p, record="metrics", metric_samples=metric_samples, unroll=unroll, metrics=wanted, guard=guard
         ).metrics
         m = clean_metrics(m, horizon)
         return {k: v for k, v in m.items() if k in keep}
