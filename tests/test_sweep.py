@@ -812,3 +812,57 @@ def test_cli_cpu_devices_shards_over_cores(tmp_path):
         else:  # another batch per device may round differently; the AR(2) fit amplifies it
             rtol = 2e-3 if v in ("damping_ratio", "natural_frequency") else 2e-6
             np.testing.assert_allclose(x, y, rtol=rtol, atol=1e-9, equal_nan=True, err_msg=v)
+
+
+@pytest.mark.parametrize("shape", [(64, 2048), (1, 3, 4096, 2), (5,), (2, 1)])
+def test_threaded_copy_into_a_block_of_the_output(monkeypatch, shape):
+    """The chunk write's copy, split over threads: the block and nothing around it."""
+    from jaxctrl.sweep import _store
+
+    monkeypatch.setattr(_store.os, "cpu_count", lambda: 16)
+    monkeypatch.setattr(_store, "PARALLEL_COPY_BYTES", 1024)
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=shape).astype(np.float32)
+    out = np.full((shape[0] + 3,) + shape[1:], -7.0, np.float32)
+    _store.copy_into(out[2 : 2 + shape[0]], src)
+    np.testing.assert_array_equal(out[2 : 2 + shape[0]], src)
+    assert (out[:2] == -7.0).all() and (out[2 + shape[0] :] == -7.0).all()
+
+
+@pytest.mark.parametrize(
+    "platform, n1, n2, out_bytes, ndev, chunks",
+    [
+        ("gpu", 2048, 2048, 6, 1, 2),  # 4M points: two chunks, so the write overlaps the next
+        ("gpu", 1024, 1024, 6, 1, 1),  # 1M: one chunk
+        ("gpu", 2048, 2048, 6, 2, 2),  # 2M per device: two chunks
+        ("gpu", 2048, 1024, 6, 2, 1),  # 1M per device: one chunk
+        ("gpu", 4096, 4096, 6, 1, 4),  # 16M: the 2^22-per-device cap
+        ("gpu", 2048, 2048, 70, 1, 5),  # every metric: the 64 MiB output cap
+        ("cpu", 256, 256, 6, 1, 2),  # CPUs: the 2^15 cache cap alone
+    ],
+)
+def test_chunk_plan_caps(tmp_path, platform, n1, n2, out_bytes, ndev, chunks):
+    """plan_chunks without a compile (a stand-in runner): caps per platform, outputs, splits."""
+    from types import SimpleNamespace
+
+    from jaxctrl.sweep._run import plan_chunks
+
+    task = _cheap(tmp_path)
+    axes = [
+        {"path": "controller.kp", "lin": [0.1, 5.0], "n": n1},
+        {"path": "controller.ki", "lin": [0.1, 4.0], "n": n2},
+    ]
+    spec = parse(task, axes=axes)
+
+    class Runner:
+        devices = [SimpleNamespace(platform=platform)] * ndev
+        _per = None
+
+        def compile(self, per):
+            self._per = per
+
+        def bytes(self):
+            return None, None
+
+    layout, plan = plan_chunks(Runner(), spec, 2**40, None, out_bytes)
+    assert layout.n_chunks == chunks, plan

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -78,6 +79,37 @@ def fingerprint(task, spec: SweepSpec, metric_samples: int, dtype) -> tuple[str,
     return hashlib.sha256(text.encode()).hexdigest()[:16], ident
 
 
+PARALLEL_COPY_BYTES = 4 * 2**20  # copies at least this large are split over threads
+_POOL = None
+
+
+def copy_into(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[...] = src``, split along the first long axis over a few threads when large.
+
+    One thread copies a few GB/s (4.8-6.5 GB/s measured on a GPU host: 4-5 ms for the 24 MB of
+    4M points' stable, classification and ISE), which a chunk's results then wait for; numpy
+    releases the GIL while it copies, so the slices run in parallel.
+    """
+    global _POOL
+    workers = min(8, (os.cpu_count() or 1) // 2, dst.nbytes // PARALLEL_COPY_BYTES)
+    axis = next((i for i, n in enumerate(dst.shape) if n >= 2 * workers), None)
+    if workers < 2 or axis is None:
+        dst[...] = src
+        return
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=8, thread_name_prefix="jaxctrl-copy")
+    edges = np.linspace(0, dst.shape[axis], workers + 1).astype(int)
+    index = (slice(None),) * axis
+
+    def part(i):
+        sl = index + (slice(edges[i], edges[i + 1]),)
+        dst[sl] = src[sl]
+
+    list(_POOL.map(part, range(workers)))
+
+
 class _Outputs:
     """Where finished chunks go: numpy arrays in memory, or a Zarr store on disk."""
 
@@ -103,7 +135,7 @@ class _Outputs:
             if self.group is not None:
                 self.group[n][sl] = block
             else:
-                self.arrays[n][sl] = block
+                copy_into(self.arrays[n][sl], block)
         if self.dir is not None:
             marker = self.dir / PROGRESS / f"{chunk:09d}"
             marker.touch()
