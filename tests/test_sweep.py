@@ -866,3 +866,14 @@ def test_chunk_plan_caps(tmp_path, platform, n1, n2, out_bytes, ndev, chunks):
 
     layout, plan = plan_chunks(Runner(), spec, 2**40, None, out_bytes)
     assert layout.n_chunks == chunks, plan
+
+
+def test_sweep_guard_per_block_only_for_long_blocks():
+    from jaxctrl import tasks
+    from jaxctrl.commands.bench import _task
+    from jaxctrl.sweep._run import sweep_guard
+
+    assert sweep_guard(_task(1000, 1e-3), 16) == "sample"  # 63-step blocks
+    assert sweep_guard(tasks.load("sweep_pid_mass_damper"), 256) == "step"  # 8-step blocks
+    assert sweep_guard(_task(1000, 1e-3), 32) == "sample"  # 32-step blocks
+    assert sweep_guard(_task(1000, 1e-3), 64) == "step"  # 16-step blocks

@@ -102,7 +102,7 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     task = _task(steps, dt)
     if unroll is None:  # the sweep's own default, for both sides
         unroll = default_unroll(task, devices)
-    guard = sweep_guard(task, metric_samples, unroll)  # the sweep's loop, for the rollout row
+    guard = sweep_guard(task, metric_samples)  # the sweep's loop, for the rollout row
     axes, n1, n2 = _grid(batch)
     batch = n1 * n2
     kp, kd = np.meshgrid(np.linspace(1.0, 100.0, n1), np.linspace(0.5, 20.0, n2), indexing="ij")

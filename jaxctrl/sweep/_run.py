@@ -116,23 +116,24 @@ def reduce_scenarios(m: dict, counts: tuple[int, ...], ops: tuple[str, ...]) -> 
 SAMPLE_GUARD_MIN_BLOCK = 32  # physics steps per sample block (see sweep_guard)
 
 
-def sweep_guard(task, metric_samples: int, unroll: int) -> str:
+def sweep_guard(task, metric_samples: int) -> str:
     """The rollout guard of a sweep: ``"sample"`` where it is cheaper than ``"step"``.
 
     A sweep is not differentiated and masks every point that trips the guard, so checking it
     once per sample block (:func:`jaxctrl.rollout`'s ``guard="sample"``) gives the same numbers
     for every other point and drops the per-step check. Undoing a block keeps its start state
-    alive: free where the block is one unrolled kernel (``unroll > 1``, accelerators), a copy of
-    the carry per block in a rolled loop (CPUs), paid back only by blocks of
-    :data:`SAMPLE_GUARD_MIN_BLOCK` steps or more (measured on a 2-core x86 host, 32k points of
-    the PID benchmark: 14 % faster at 63-step blocks with three metrics, even with every
-    metric; 20 % slower with every metric at 8-step blocks).
+    alive (a copy of the loop state per block in a rolled CPU loop, a select over it on a
+    GPU), which only blocks of :data:`SAMPLE_GUARD_MIN_BLOCK` steps or more pay back. Measured,
+    PID benchmark: 2-core x86 CPU, 32k points: 63-step blocks 14 % faster with three metrics,
+    equal with every metric; 8-step blocks 20 % slower with every metric. One H100, 4M points,
+    unroll 16: 63-step blocks 2 % faster; 7-step blocks 2 % (three metrics) and 5 % (every
+    metric) slower.
     """
     from jaxctrl.metrics import MetricConfig
 
     n_sub = control_every(task.dt, task.control_period)
     block = MetricConfig.for_rollout(task.steps, task.dt, metric_samples, n_sub).decimation
-    return "sample" if unroll > 1 or block >= SAMPLE_GUARD_MIN_BLOCK else "step"
+    return "sample" if block >= SAMPLE_GUARD_MIN_BLOCK else "step"
 
 
 def _point_function(task, spec: SweepSpec, metric_samples: int, unroll: int):
@@ -143,7 +144,7 @@ def _point_function(task, spec: SweepSpec, metric_samples: int, unroll: int):
     scen = spec.scenario_axes
     counts = tuple(int(a.values.size) for a in scen)
     ops = tuple(a.reduce for a in scen)
-    guard = sweep_guard(task, metric_samples, unroll)
+    guard = sweep_guard(task, metric_samples)
 
     def one(p):
         m = task.run(
