@@ -307,7 +307,8 @@ def rollout(
         the tail; a block that ends past the guard or NaN is undone as a whole (state, controller
         and metric accumulators back to the block's start, then frozen). A run that never trips
         the guard gives the same numbers either way; ``"sample"`` drops the guard's per-step
-        arithmetic (a tenth or more of a small plant's step: what :func:`jaxctrl.sweep` uses).
+        arithmetic (a tenth or more of a small plant's step) but pays for undoing per block:
+        :func:`jaxctrl.sweep` uses it for blocks of 32 steps or more.
         Do not differentiate through a ``"sample"`` rollout that trips the guard: the undone
         block may hold inf, whose zero cotangent is NaN.
 
