@@ -480,3 +480,22 @@ def test_panda_force_matches_c_mujoco(x64m):
     assert ys[:, 0].max() > 1.0  # contact happened
     np.testing.assert_allclose(np.asarray(res.trajectory.y)[:, 1:], ys[:, 1:], atol=1e-6)
     np.testing.assert_allclose(np.asarray(res.trajectory.y)[:, 0], ys[:, 0], atol=1e-3 * 10)
+
+
+@pytest.mark.slow
+def test_sample_guard_on_an_mjx_arm_gives_the_step_guard_numbers():
+    """The block guard with a carried output (MJX): the same metrics, bit for bit, for a run
+    within the guard; a run past a tiny guard is unstable and finite."""
+    t = tasks.load("arm2_pid")
+    run = {
+        (g, b): jc.rollout(t.system, t.params, t.reference, 400, t.dt, metric_samples=8, guard=g, blowup=b).metrics
+        for g in ("step", "sample")
+        for b in (1e6, 1e-3)
+    }
+    for k, v in run[("step", 1e6)].items():
+        np.testing.assert_array_equal(np.asarray(run[("sample", 1e6)][k]), np.asarray(v), err_msg=k)
+    assert bool(run[("step", 1e6)]["stable"])
+    for g in ("step", "sample"):
+        m = run[(g, 1e-3)]
+        assert not bool(m["stable"])
+        assert all(np.isfinite(np.asarray(m[k])).all() for k in ("ise", "iae", "peak", "max_abs_error")), g
