@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxctrl.loop import control_every
-from jaxctrl.metrics import METRIC_NAMES
+from jaxctrl.metrics import METRIC_NAMES, MetricConfig
 from jaxctrl.sweep._layout import Layout, make_layout, process_chunks
 from jaxctrl.sweep._spec import FLOAT_METRICS, SweepError, SweepSpec, parse
 from jaxctrl.sweep._store import _dtype_of, _Outputs, _var_attrs, fingerprint, manifest_attrs
@@ -35,7 +35,8 @@ COMPILED_CACHE_SIZE = 8
 _COMPILED: OrderedDict = OrderedDict()
 # Results of one chunk per device, at most (bytes): writing them to the host or the store then
 # overlaps computing the next chunk instead of following the last one (every metric of 4M
-# points is ~280 MB: five chunks; stable, classification and ISE: 24 MB, one chunk).
+# points is ~280 MB: five chunks; stable, classification and ISE: 24 MB, one chunk, split in
+# two on accelerators by MIN_SPLIT_PER_DEVICE_ACCEL).
 CHUNK_OUTPUT_BYTES = 64 * 2**20
 # On accelerators a sweep of at least twice this many points per device runs in two chunks or
 # more, so the host's copy of one chunk's results overlaps the next chunk (4M points of the PID
@@ -129,8 +130,6 @@ def sweep_guard(task, metric_samples: int) -> str:
     unroll 16: 63-step blocks 2 % faster; 7-step blocks 2 % (three metrics) and 5 % (every
     metric) slower.
     """
-    from jaxctrl.metrics import MetricConfig
-
     n_sub = control_every(task.dt, task.control_period)
     block = MetricConfig.for_rollout(task.steps, task.dt, metric_samples, n_sub).decimation
     return "sample" if block >= SAMPLE_GUARD_MIN_BLOCK else "step"

@@ -86,8 +86,8 @@ _POOL = None
 def copy_into(dst: np.ndarray, src: np.ndarray) -> None:
     """``dst[...] = src``, split along the first long axis over a few threads when large.
 
-    One thread copies a few GB/s (4.8-6.5 GB/s measured on a GPU host: 4-5 ms for the 24 MB of
-    4M points' stable, classification and ISE), which a chunk's results then wait for; numpy
+    One thread copies a few GB/s (4.8-6.5 GB/s measured on a GPU host: 3.7-5.0 ms for the 24 MB
+    of 4M points' stable, classification and ISE), which a chunk's results then wait for; numpy
     releases the GIL while it copies, so the slices run in parallel.
     """
     global _POOL
