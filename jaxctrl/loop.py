@@ -372,17 +372,24 @@ def rollout(
 
     step_guard = guard == "step"
 
+    def tripped(y, diverged):
+        """The guard: ``|y|`` past ``blowup`` (also true for NaN) or already diverged. (1,), like
+        the (1,) signals of a SISO loop: every value in the loop keeps one shape and XLA fuses an
+        unrolled block into one kernel (a () flag splits it; see plants._state)."""
+        return ~jnp.all(jnp.abs(y) <= blowup, keepdims=True) | diverged
+
+    def keep(bad, old, new):
+        """``old`` where the guard tripped, else ``new`` (leaf by leaf)."""
+        return jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), old, new)
+
     def guarded(run, carry, t_end):
         """``run(carry)``, undone as a whole if it ends past the guard or NaN (``guard="sample"``)."""
         new = run(carry)
         if step_guard:
             return new
-        ms = carry[4]
-        y_end = output(new[0], new[5], t_end)
-        bad = ~jnp.all(jnp.abs(y_end) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
-        frozen = carry[:4] + (ms._replace(diverged=bad),) + carry[5:]
-        new = new[:4] + (new[4]._replace(diverged=bad),) + new[5:]
-        return jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), frozen, new)
+        bad = tripped(output(new[0], new[5], t_end), carry[4].diverged)
+        frozen = carry[:4] + (carry[4]._replace(diverged=bad),) + carry[5:]
+        return keep(bad, frozen, new[:4] + (new[4]._replace(diverged=bad),) + new[5:])
 
     def physics(carry, j, u_cmd, y_meas):
         x, a_state, ms, y = carry
@@ -398,11 +405,9 @@ def rollout(
         x_new = plant.step(pp_t, x, u, d, dt)
         y_new = plant.observe(pp_t, x_new) if keep_y or step_guard else None
         if step_guard:
-            # (1,), like the (1,) signals of a SISO loop: every value in the loop keeps one shape and
-            # XLA fuses an unrolled block into one kernel (a () flag splits it; see plants._state).
-            bad = ~jnp.all(jnp.abs(y_new) <= blowup, keepdims=True) | ms.diverged  # also true for NaN
-            x_new = jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), x, x_new)
-            y_new = jnp.where(bad, y, y_new) if keep_y else None
+            bad = tripped(y_new, ms.diverged)
+            x_new = keep(bad, x, x_new)
+            y_new = keep(bad, y, y_new) if keep_y else None
         else:  # checked once per sample block (see `guarded`)
             bad = jnp.zeros((1,), bool)
         ms = M.update_state(cfg, ms, j, y[:nr], r, u, bad)
