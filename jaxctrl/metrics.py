@@ -192,10 +192,172 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
     )
 
 
+# Short sample axes are unrolled into rows (ROWS_MAX): see _Rows.
+ROWS_MAX = 32
+
+
+def _tree(op, xs):
+    """``op`` folded over ``xs`` pairwise (the rounding of a tree sum, like XLA's reduce)."""
+    xs = list(xs)
+    while len(xs) > 1:
+        xs = [op(xs[i], xs[i + 1]) if i + 1 < len(xs) else xs[i] for i in range(0, len(xs), 2)]
+    return xs[0]
+
+
+class _Stack:
+    """Samples of the finalize as one array, samples first: reductions are XLA reduces.
+
+    :class:`_Rows` has the same interface; the finalize's math is written once against it.
+    Values that are not samples (``(nr,)`` per-channel arrays, scalars) broadcast against
+    every sample.
+    """
+
+    def __init__(self, a):
+        self.a = a
+
+    def __len__(self):
+        return self.a.shape[0]
+
+    def __getitem__(self, i):
+        """A window (``slice``) of the samples, or one sample (``int``) as a plain array."""
+        return type(self)(self.a[i]) if isinstance(i, slice) else self.a[i]
+
+    def values(self):
+        return self.a
+
+    @property
+    def dtype(self):
+        return self.a.dtype
+
+    def max(self):
+        return jnp.max(self.a, axis=0)
+
+    def min(self):
+        return jnp.min(self.a, axis=0)
+
+    def sum(self):
+        return jnp.sum(self.a, axis=0)
+
+    def any(self):
+        return jnp.any(self.a, axis=0)
+
+    def all(self):
+        return jnp.all(self.a, axis=0)
+
+    def channel(self, c):
+        """Channel ``c`` of every sample, kept as a length-1 axis."""
+        return type(self)(self.a[:, c : c + 1])
+
+    def _apply(self, fn, args):
+        # A value that is not samples gets a leading axis (numpy rank promotion, explicit).
+        return _Stack(fn(*(a.a if isinstance(a, _Stack) else a if jnp.ndim(a) == 0 else a[None] for a in args)))
+
+    # Elementwise arithmetic, per sample.
+    def __add__(self, o):
+        return _map(jnp.add, self, o)
+
+    def __radd__(self, o):
+        return _map(jnp.add, o, self)
+
+    def __sub__(self, o):
+        return _map(jnp.subtract, self, o)
+
+    def __rsub__(self, o):
+        return _map(jnp.subtract, o, self)
+
+    def __mul__(self, o):
+        return _map(jnp.multiply, self, o)
+
+    def __rmul__(self, o):
+        return _map(jnp.multiply, o, self)
+
+    def __truediv__(self, o):
+        return _map(jnp.divide, self, o)
+
+    def __neg__(self):
+        return _map(jnp.negative, self)
+
+    def __abs__(self):
+        return _map(jnp.abs, self)
+
+    def __gt__(self, o):
+        return _map(jnp.greater, self, o)
+
+    def __ge__(self, o):
+        return _map(jnp.greater_equal, self, o)
+
+    def __ne__(self, o):
+        return _map(jnp.not_equal, self, o)
+
+    def __and__(self, o):
+        return _map(jnp.logical_and, self, o)
+
+    def astype(self, dtype):
+        return _map(lambda a: a.astype(dtype), self)
+
+
+class _Rows(_Stack):
+    """Samples of the finalize as a tuple of arrays, one per sample (at most :data:`ROWS_MAX`).
+
+    Every reduction over the samples is then elementwise work on ``(points,)``-shaped rows,
+    which XLA fuses with the rest of the finalize into few kernels that each read the samples
+    once; separate reduces over stacked samples share ``(samples, points)`` intermediates and
+    write them out between kernels (2.6 ms of a 12 ms 4M-point rollout on an H100).
+    """
+
+    def __len__(self):
+        return len(self.a)
+
+    def __getitem__(self, i):
+        return _Rows(self.a[i]) if isinstance(i, slice) else self.a[i]
+
+    def values(self):
+        return jnp.stack(self.a)
+
+    @property
+    def dtype(self):
+        return self.a[0].dtype
+
+    def max(self):
+        return _tree(jnp.maximum, self.a)
+
+    def min(self):
+        return _tree(jnp.minimum, self.a)
+
+    def sum(self):
+        return _tree(jnp.add, self.a)
+
+    def any(self):
+        return _tree(jnp.logical_or, self.a)
+
+    def all(self):
+        return _tree(jnp.logical_and, self.a)
+
+    def channel(self, c):
+        return _Rows(tuple(r[c : c + 1] for r in self.a))
+
+    def _apply(self, fn, args):
+        n = len(self)
+        return _Rows(tuple(fn(*(a.a[i] if isinstance(a, _Stack) else a for a in args)) for i in range(n)))
+
+
+def _map(fn, *args):
+    """``fn`` applied per sample; arguments that are not samples broadcast against each."""
+    seqs = [a for a in args if isinstance(a, _Stack)]
+    if len({(type(a), len(a)) for a in seqs}) > 1:
+        raise ValueError(f"samples of different forms or lengths: {[(type(a).__name__, len(a)) for a in seqs]}")
+    return seqs[0]._apply(fn, args)
+
+
+def _samples(a, rows: bool):
+    """``a`` (samples first) in the form the finalize reads: rows or a stacked array."""
+    return _Rows(tuple(a[i] for i in range(a.shape[0]))) if rows else _Stack(a)
+
+
 def _first_time(cond, t):
-    """Time of the first sample where ``cond`` (``(n, nr)``) holds, per channel; inf if never
-    (the sample times ``t`` increase)."""
-    return jnp.min(jnp.where(cond, t[:, None], jnp.inf), axis=0)
+    """Time of the first sample where ``cond`` (samples of ``(nr,)``) holds, per channel; inf if
+    never (the sample times ``t`` increase)."""
+    return _map(lambda c, tt: jnp.where(c, tt, jnp.inf), cond, t).min()
 
 
 def _log_abs_1p(mu):
@@ -205,7 +367,8 @@ def _log_abs_1p(mu):
 
 
 def _damping_ar2(z, valid, spacing):
-    """Damping ratio and natural frequency of the dominant mode of ``z`` (``(n,)``), AR(2) fit.
+    """Damping ratio and natural frequency of the dominant mode of ``z`` (``(n,)``, or samples of
+    ``(1,)``), AR(2) fit.
 
     The recurrence ``z[k+2] = a1 z[k+1] + a2 z[k] + c0`` is fitted with a constant ``c0``: an
     offset of the final value (a slow mode not died out within the horizon) is absorbed there
@@ -215,22 +378,24 @@ def _damping_ar2(z, valid, spacing):
     a slow mode has ``lambda`` near 1, where the plain normal equations (``z[k]`` and
     ``z[k+1]`` nearly collinear) lose every digit in float32.
     """
+    if not isinstance(z, _Stack):
+        z, valid = _Stack(z), _Stack(valid)
     m = (valid[:-2] & valid[1:-1] & valid[2:]).astype(z.dtype)
     # The sums of 4th powers stay finite. Fills here and in step_metrics are -inf, not 0: XLA's CSE
     # shares a zero array of the samples' shape with the sample loop's zero output buffer,
     # which must then be copied (a 252 MB copy in a 4M-point rollout on a GPU).
-    scale = jnp.maximum(jnp.max(jnp.where(valid, jnp.abs(z), -jnp.inf)), 0.0)
+    scale = jnp.maximum(_map(lambda v, a: jnp.where(v, a, -jnp.inf), valid, abs(z)).max(), 0.0)
     z = z / jnp.where(scale > 0, scale, 1.0)
     z1, d1, d2 = z[1:-1], z[1:-1] - z[:-2], z[2:] - z[1:-1]
     # The constant term: least squares on the centred variables.
-    count = jnp.sum(m)
+    count = m.sum()
     nm = jnp.maximum(count, 1.0)
-    z1, d1, d2 = (v - jnp.sum(m * v) / nm for v in (z1, d1, d2))
-    szz = jnp.sum(m * z1 * z1)
-    szd = jnp.sum(m * z1 * d1)
-    sdd = jnp.sum(m * d1 * d1)
-    bz = jnp.sum(m * d2 * z1)
-    bd = jnp.sum(m * d2 * d1)
+    z1, d1, d2 = (v - (m * v).sum() / nm for v in (z1, d1, d2))
+    szz = (m * z1 * z1).sum()
+    szd = (m * z1 * d1).sum()
+    sdd = (m * d1 * d1).sum()
+    bz = (m * d2 * z1).sum()
+    bd = (m * d2 * d1).sum()
     det = szz * sdd - szd * szd
     enough = count >= 4
     degenerate = (det <= 1e-6 * szz * sdd) | ~enough
@@ -278,7 +443,8 @@ def _damping_ar2(z, valid, spacing):
 
 
 def _damping(z, valid, spacing, base=1, points=64, lo=0.15, hi=2.0):
-    """AR(2) damping of ``z`` (``(n,)``) from ``points`` samples gathered at a chosen stride.
+    """AR(2) damping of ``z`` (samples of ``(1,)``) from ``points`` samples gathered at a chosen
+    stride.
 
     Closely spaced samples put both roots near 1, where even the difference form of
     :func:`_damping_ar2` keeps fewer digits (about 2 % at ``w_n * spacing = 0.02`` in float32);
@@ -287,11 +453,12 @@ def _damping(z, valid, spacing, base=1, points=64, lo=0.15, hi=2.0):
     are fitted too, and the coarsest whose estimated ``w_n * spacing`` lies in ``[lo, hi]`` wins
     (finer strides are only needed when an oscillation aliases at the coarse one).
     """
-    n = z.shape[0]
+    n = len(z)
     if base == 1 and n <= points:
         # Every stride is 1 and the gathered window is the valid part of z itself: one fit on z
         # (the same sums; three gathers of `points` samples saved per rollout).
         return _damping_ar2(z, valid, spacing)[:2]
+    z, valid = z.values()[:, 0], valid.values()[:, 0]
     idx = jnp.arange(n)
     i0 = jnp.argmax(valid)
     i1 = jnp.max(jnp.where(valid, idx, 0))
@@ -311,61 +478,61 @@ def _damping(z, valid, spacing, base=1, points=64, lo=0.15, hi=2.0):
         else:  # keep the coarser fit when it was acceptable; refine only past aliasing
             take_new = ~best[2] & ok
             best = (jnp.where(take_new, zs, best[0]), jnp.where(take_new, ws, best[1]), best[2] | ok)
-    return best[0], best[1]
+    return best[0][None], best[1][None]
 
 
-def step_metrics(cfg: MetricConfig, t, y, e, y0, yf, ef, t_event, moving=None, valid_t=None):
-    """Rise/settling times, damping and class from sampled ``y``, ``e`` (``(n, nr)``) at times ``t``."""
+def step_metrics(cfg: MetricConfig, t, y, e, y0, yf, ef, t_event, moving=None):
+    """Rise/settling times, damping and class from sampled ``y``, ``e`` (samples of ``(nr,)``,
+    :class:`_Stack` or :class:`_Rows`) at times ``t`` (samples of shape ``(1,)`` or ``()``)."""
     dyf = yf - y0
     scale = jnp.abs(dyf)
-    excursion = jnp.max(jnp.abs(y - y0[None]), axis=0)
+    dev = y - y0
+    excursion = abs(dev).max()
     # No net change (a regulator returning to where it started): no step to measure.
     no_step = (scale <= 1e-3 * excursion) | (scale <= 1e-9 * (1.0 + jnp.abs(y0)))
     sgn = jnp.where(dyf >= 0, 1.0, -1.0)
-    dev = y - y0[None]
     lo, hi = cfg.rise_limits
-    t_lo = _first_time(sgn[None] * (dev - lo * dyf[None]) >= 0, t)
-    t_hi = _first_time(sgn[None] * (dev - hi * dyf[None]) >= 0, t)
+    t_lo = _first_time(sgn * (dev - lo * dyf) >= 0, t)
+    t_hi = _first_time(sgn * (dev - hi * dyf) >= 0, t)
     rise = jnp.where(no_step, 0.0, t_hi - t_lo)
     rise = jnp.where(jnp.isnan(rise), jnp.inf, rise)
     band = cfg.settle_band * jnp.where(no_step, jnp.maximum(excursion, 1e-12), scale)
-    outside = jnp.abs(y - yf[None]) >= band[None]
-    n = t.shape[0]
+    outside = abs(y - yf) >= band
+    n = len(t)
     # The time of the sample after the last one outside the band (inf if that is the last
     # sample), t[0] if none is: the sample times increase, so the latest such time.
-    t_next = jnp.concatenate([t[1:], jnp.full((1,), jnp.inf, t.dtype)])
-    settling = jnp.maximum(jnp.max(jnp.where(outside, t_next[:, None], -jnp.inf), axis=0), t[0])
+    settling = t[0] + jnp.zeros_like(band)
+    if n > 1:
+        later = _map(lambda o, tt: jnp.where(o, tt, -jnp.inf), outside[:-1], t[1:]).max()
+        settling = jnp.maximum(later, settling)
+    settling = jnp.where(outside[n - 1], jnp.inf, settling)
 
     # Oscillation: the error keeps crossing its final value without decaying. The transient is
     # read from the output when the reference ends constant (exact in float32 even when r and y
     # differ in scale) and from the error when it ends on a ramp.
-    z = -(y - yf[None]) if moving is None else jnp.where(moving[None], e - ef[None], -(y - yf[None]))
-    az = jnp.abs(z)
+    z = -(y - yf) if moving is None else _map(jnp.where, moving, e - ef, -(y - yf))
+    az = abs(z)
     q = max(n // 4, 1)
-    amp_mid = jnp.max(az[q : 2 * q] if n >= 4 else az, axis=0)
-    amp_late = jnp.max(az[n - q :], axis=0)
+    amp_mid = (az[q : 2 * q] if n >= 4 else az).max()
+    amp_late = az[n - q :].max()
     half = z[n // 2 :]
-    crossings = jnp.sum(jnp.sign(half[1:]) != jnp.sign(half[:-1]), axis=0)
+    crossings = _map(lambda a, b: jnp.sign(a) != jnp.sign(b), half[1:], half[:-1]).astype(jnp.int32).sum()
     oscillating = (amp_late >= 0.5 * amp_mid) & (amp_late > band) & (crossings >= 2)
 
     spacing = cfg.decimation * cfg.dt
     # A sampled-data loop is fitted at (multiples of) its controller period.
     base = max(1, -(-cfg.control_every // cfg.decimation))
     after = t > t_event
-    if valid_t is not None:
-        after = after & valid_t
-    zmax = jnp.maximum(jnp.max(jnp.where(after[:, None], az, -jnp.inf), axis=0), 0.0)
-
-    def per_channel(zc, azc, zmx):
-        valid = after & (azc > 1e-3 * zmx) & (zmx > 0)
-        return _damping(zc, valid, spacing, base)
+    zmax = jnp.maximum(_map(lambda a, v: jnp.where(a, v, -jnp.inf), after, az).max(), 0.0)
 
     zetas, wns = [], []
-    for c in range(z.shape[1]):
-        zc, wc = per_channel(z[:, c], az[:, c], zmax[c])
+    for c in range(zmax.shape[0]):
+        zmx = zmax[c : c + 1]
+        valid = after & (az.channel(c) > 1e-3 * zmx) & (zmx > 0)
+        zc, wc = _damping(z.channel(c), valid, spacing, base)
         zetas.append(zc)
         wns.append(wc)
-    zeta, wn = jnp.stack(zetas), jnp.stack(wns)
+    zeta, wn = jnp.concatenate(zetas), jnp.concatenate(wns)
     cls = jnp.where(
         zeta < 1.0 - cfg.critical_tol,
         UNDERDAMPED,
@@ -381,12 +548,16 @@ def finalize(cfg: MetricConfig, s: MetricState, ys, rs, rf=None) -> dict:
     ``ys``, ``rs``: ``(n_samples, nr)``, sample ``i`` at step ``i * decimation``. ``rf``: the
     mean reference over the final window, if known; the classification then reads the final
     error as ``rf - yf`` and the streamed error sum serves ``steady_state_error`` alone (so a
-    loop that does not return it does not carry the sum).
+    loop that does not return it does not carry the sum). At most :data:`ROWS_MAX` samples
+    are read as rows (:class:`_Rows`), more as one array.
     """
     nf = cfg.steps - cfg.final_start
     yf = s.y_final_sum / nf
     ef = s.e_final_sum / nf
-    t = jnp.arange(cfg.n_samples, dtype=s.y0.dtype) * (cfg.decimation * cfg.dt)
+    n = cfg.n_samples
+    t = jnp.arange(n, dtype=s.y0.dtype) * (cfg.decimation * cfg.dt)
+    rows = n <= ROWS_MAX
+    t, ys, rs = _samples(t if rows else t[:, None], rows), _samples(ys, rows), _samples(rs, rows)
     return _assemble(cfg, s, yf, ef, ef if rf is None else rf - yf, t, ys, rs)
 
 
@@ -395,12 +566,18 @@ def _reference_events(t, rs):
 
     The reference is zero before ``t = 0``, so a reference that starts non-zero jumps at 0.
     """
-    d1 = jnp.diff(rs, axis=0, prepend=jnp.zeros_like(rs[:1]))
-    d2 = jnp.diff(d1, axis=0)
-    tol = 1e-6 * (1.0 + jnp.max(jnp.abs(rs), axis=0))
-    kink = jnp.any(jnp.abs(d2) > tol[None], axis=1)
-    t_event = jnp.max(jnp.where(kink, t[1:], 0.0))
-    moving = jnp.abs(d1[-1]) > tol
+    tol = 1e-6 * (1.0 + abs(rs).max())
+    # Second differences, with r = 0 before the first sample: the one at t[1] ...
+    first = (rs[1] - rs[0]) - rs[0] if len(rs) > 1 else None
+    t_event = jnp.zeros((1,), rs[0].dtype)
+    if first is not None:
+        t_event = jnp.where(jnp.any(jnp.abs(first) > tol, keepdims=True), t[1], t_event)
+    if len(rs) > 2:  # ... and the later ones
+        d2 = (rs[2:] - rs[1:-1]) - (rs[1:-1] - rs[:-2])
+        kink = _map(lambda d, tl: jnp.any(jnp.abs(d) > tl, axis=-1, keepdims=True), d2, tol)
+        t_event = jnp.maximum(t_event, _map(lambda k, tt: jnp.where(k, tt, 0.0), kink, t[2:]).max())
+    last = rs[len(rs) - 1] - (rs[len(rs) - 2] if len(rs) > 1 else 0.0)
+    moving = jnp.abs(last) > tol
     return t_event, moving
 
 
@@ -417,21 +594,21 @@ def _assemble(cfg, s, yf, ef, ef_class, t, ys, rs):
     overshoot = jnp.where(no_step, 0.0, 100.0 * jnp.maximum(up - scale, 0.0) / denom)
     undershoot = jnp.where(no_step, 0.0, 100.0 * jnp.maximum(down, 0.0) / denom)
     # Growth of |r - y| over the horizon, read from the samples (first vs last quarter).
-    n = ys.shape[0]
+    n = len(ys)
     q = max(n // 4, 1)
-    ae = jnp.abs(es)
-    err_first, err_last = jnp.max(ae[:q], axis=0), jnp.max(ae[n - q :], axis=0)
-    floor = cfg.atol + 1e-4 * (jnp.max(jnp.abs(rs), axis=0) + jnp.abs(s.y0))
+    ae = abs(es)
+    err_first, err_last = ae[:q].max(), ae[n - q :].max()
+    floor = cfg.atol + 1e-4 * (abs(rs).max() + jnp.abs(s.y0))
     growing = (err_last > cfg.growth * err_first) & (err_last > floor)
     # The swing (peak to peak) of the error too: an oscillation growing about a large offset (a
     # loop without integral action) hardly moves the largest |r - y|.
-    swing_first = jnp.max(es[:q], axis=0) - jnp.min(es[:q], axis=0)
-    swing_last = jnp.max(es[n - q :], axis=0) - jnp.min(es[n - q :], axis=0)
+    swing_first = es[:q].max() - es[:q].min()
+    swing_last = es[n - q :].max() - es[n - q :].min()
     growing = growing | ((swing_last > cfg.growth * swing_first) & (swing_last > floor))
     # The guard freezes the state before |y| passes `blowup` or turns NaN, so a run that never
     # diverged has finite outputs at every step: finite samples are the whole check (and the
     # final-window sum stays out of a loop that returns `stable` alone).
-    finite = jnp.all(jnp.isfinite(ys))
+    finite = jnp.all(_map(jnp.isfinite, ys).all())
     stable = ~s.diverged[0] & ~jnp.any(growing) & finite
     cls = jnp.where(stable, cls, UNSTABLE).astype(jnp.int32)
     return {

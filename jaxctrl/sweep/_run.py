@@ -208,7 +208,7 @@ def scenario_tables(spec: SweepSpec, task) -> tuple:
         return ()
     grids = np.meshgrid(*[a.values for a in axes], indexing="ij")
     return tuple(
-        jnp.asarray(g.reshape(-1), jnp.result_type(task.get(task.params, a.path)))
+        np.asarray(g.reshape(-1), jnp.result_type(task.get(task.params, a.path)))
         for a, g in zip(axes, grids, strict=True)
     )
 
@@ -305,9 +305,10 @@ class ChunkRunner:
         self.args = jax.device_put(
             (
                 [v for v, sm in zip(leaves, small, strict=True) if not sm],
-                tuple(jnp.asarray(a.values, leaf_dtype(a)) for a in spec.grid_axes),
+                # NumPy arrays, put once: `jnp.asarray` would run a conversion program per axis.
+                tuple(np.asarray(a.values, leaf_dtype(a)) for a in spec.grid_axes),
                 tuple(
-                    jnp.asarray(c, leaf_dtype(a)) for a, c in zip(spec.sampled_axes, spec.sample_table().T, strict=True)
+                    np.asarray(c, leaf_dtype(a)) for a, c in zip(spec.sampled_axes, spec.sample_table().T, strict=True)
                 ),
                 scenario_tables(spec, task),
             ),
@@ -388,7 +389,9 @@ class ChunkRunner:
         return per_point, m.argument_size_in_bytes
 
     def __call__(self, start: int):
-        s = jax.device_put(jnp.asarray(start, jnp.int32), self.replicated)
+        # From a NumPy scalar: `jnp.asarray` would run a conversion program first (0.5-2 ms of
+        # host time before the chunk starts, on a GPU host).
+        s = jax.device_put(np.int32(start), self.replicated)
         return self.compiled(s, *self.args)
 
 
