@@ -143,9 +143,9 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     )
     check = None
     for label, variables in (("sweep: every metric", None), ("sweep: stable, classification, ise", ["ise"])):
-        best, compile_s = None, 0.0
-        for _ in range(max(1, repeat - 1)):
-            ds = sweep(
+
+        def run_sweep(variables=variables):
+            return sweep(
                 task,
                 axes,
                 variables=variables,
@@ -155,8 +155,21 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
                 progress=False,
                 chunk=chunk,
             )
-            r = ds.attrs["run"]
-            compile_s = max(compile_s, r["compile_s"])  # later repeats reuse the compiled function
+
+        # An untimed first call compiles (and, on accelerators, grows the pinned host memory the
+        # results land in); each timed call follows the release of the last one's results, as in
+        # a script that sweeps in a loop.
+        ds = run_sweep()
+        compile_s = ds.attrs["run"]["compile_s"]
+        if check is None:
+            lib = np.asarray(ds["ise"].values, np.float64).ravel()
+            ok = np.isfinite(lib)
+            rel = np.abs(lib[ok] - ise_bare[ok]) / np.maximum(np.abs(ise_bare[ok]), 1e-12)
+            check = {"points_compared": int(ok.sum()), "max_rel_diff_ise": float(rel.max()) if rel.size else None}
+        del ds
+        best = None
+        for _ in range(repeat):
+            r = run_sweep().attrs["run"]
             if best is None or r["run_s"] < best["run_s"]:
                 best = r
         rows.append(
@@ -169,11 +182,6 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
                 "n_chunks": best["n_chunks"],
             }
         )
-        if check is None:
-            lib = np.asarray(ds["ise"].values, np.float64).ravel()
-            ok = np.isfinite(lib)
-            rel = np.abs(lib[ok] - ise_bare[ok]) / np.maximum(np.abs(ise_bare[ok]), 1e-12)
-            check = {"points_compared": int(ok.sum()), "max_rel_diff_ise": float(rel.max()) if rel.size else None}
     for row in rows:
         row["point_steps_per_s"] = batch * steps / row["seconds"]
         row["ratio_to_bare"] = row["point_steps_per_s"] / rows[0]["point_steps_per_s"]
