@@ -351,3 +351,56 @@ def test_known_and_traced_parameters_give_the_same_rollout(options, x64):
     b = jax.jit(run)(hot).metrics
     assert not bool(a["stable"]) and not bool(b["stable"])
     np.testing.assert_allclose(a["peak"], b["peak"], rtol=1e-12)
+
+
+@pytest.mark.parametrize("reference", ["step", "ramp"])
+def test_metrics_read_as_rows_equal_the_stacked_form(x64, msd, monkeypatch, reference):
+    """Up to ``ROWS_MAX`` samples the finalize reads the record as rows (elementwise work XLA
+    fuses), more as one stacked array: one computation written once, so in float64 the two
+    agree to rounding, unstable gains included."""
+    from jaxctrl import metrics as M
+
+    system, _, _ = msd
+    ref = jc.signals.step(1.0) if reference == "step" else jc.signals.ramp(0.5, offset=0.2)
+    params = jc.default_params(system, ref)
+    kps = jnp.asarray([-30.0, -3.0, 0.5, 4.0, 10.0, 60.0, 400.0])
+
+    def metrics():
+        def run(kp):  # a new function per call: traced again, not taken from jit's cache
+            p = {**params, "controller": {**params["controller"], "kp": kp}}
+            return jc.rollout(system, p, ref, 2000, 1e-3, metric_samples=16, guard="sample").metrics
+
+        return jax.jit(jax.vmap(run))(kps)
+
+    rows = metrics()
+    monkeypatch.setattr(M, "ROWS_MAX", 0)
+    stacked = metrics()
+    assert np.asarray(rows["stable"]).tolist() == np.asarray(stacked["stable"]).tolist()
+    assert not np.asarray(rows["stable"]).all() and np.asarray(rows["stable"]).any()
+    for k in M.METRIC_NAMES:
+        a, b = np.asarray(rows[k], np.float64), np.asarray(stacked[k], np.float64)
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
+
+
+def test_rows_and_stacked_forms_agree_on_several_channels(x64, monkeypatch):
+    """Two channels, a reference that steps late and one that ramps, read from short recorded
+    responses (24 samples: rows) and as stacked arrays."""
+    from jaxctrl import metrics as M
+
+    n, dt = 24, 0.05
+    t = np.arange(n) * dt
+    y = np.stack([1.0 - np.exp(-3.0 * t) * np.cos(9.0 * t), 0.4 * t - 0.1 * np.exp(-2.0 * t) * np.sin(6.0 * t)], 1)
+    r = np.stack([np.where(t >= 0.3, 1.0, 0.0), 0.4 * t], 1)
+    u = np.stack([np.sin(5.0 * t), np.cos(3.0 * t)], 1)
+
+    def metrics():
+        return M.from_trajectory(jnp.asarray(t), jnp.asarray(y), jnp.asarray(r), jnp.asarray(u), dt=dt)
+
+    rows = metrics()
+    monkeypatch.setattr(M, "ROWS_MAX", 0)
+    stacked = metrics()
+    for k in M.METRIC_NAMES:
+        a, b = np.asarray(rows[k], np.float64), np.asarray(stacked[k], np.float64)
+        assert a.shape == b.shape, k
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
+    assert np.asarray(rows["rise_time"]).shape == (2,)
