@@ -192,8 +192,10 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
     )
 
 
-# Short sample axes are unrolled into rows (ROWS_MAX): see _Rows.
-ROWS_MAX = 32
+# Sample records of at most this many samples are read as rows (see _Rows). The rows' graph
+# grows with the samples and XLA's CPU compile with it: a 1024-point rollout compiled in 2.8 s
+# with 15 rows (1.9 s stacked) and 9.7 s with 31 (2.0 s stacked) on the 2-core CPU.
+ROWS_MAX = 16
 
 
 def _tree(op, xs):

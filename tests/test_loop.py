@@ -384,10 +384,11 @@ def test_metrics_read_as_rows_equal_the_stacked_form(x64, msd, monkeypatch, refe
 
 def test_rows_and_stacked_forms_agree_on_several_channels(x64, monkeypatch):
     """Two channels, a reference that steps late and one that ramps, read from short recorded
-    responses (24 samples: rows) and as stacked arrays."""
+    responses (16 samples: rows) and as stacked arrays."""
     from jaxctrl import metrics as M
 
-    n, dt = 24, 0.05
+    n, dt = 16, 0.05
+    assert n <= M.ROWS_MAX
     t = np.arange(n) * dt
     y = np.stack([1.0 - np.exp(-3.0 * t) * np.cos(9.0 * t), 0.4 * t - 0.1 * np.exp(-2.0 * t) * np.sin(6.0 * t)], 1)
     r = np.stack([np.where(t >= 0.3, 1.0, 0.0), 0.4 * t], 1)
