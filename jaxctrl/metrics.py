@@ -222,7 +222,7 @@ class _Stack:
 
     def __getitem__(self, i):
         """A window (``slice``) of the samples, or one sample (``int``) as a plain array."""
-        return type(self)(self.a[i]) if isinstance(i, slice) else self.a[i]
+        return _Stack(self.a[i]) if isinstance(i, slice) else self.a[i]
 
     def values(self):
         return self.a
@@ -240,15 +240,12 @@ class _Stack:
     def sum(self):
         return jnp.sum(self.a, axis=0)
 
-    def any(self):
-        return jnp.any(self.a, axis=0)
-
     def all(self):
         return jnp.all(self.a, axis=0)
 
     def channel(self, c):
         """Channel ``c`` of every sample, kept as a length-1 axis."""
-        return type(self)(self.a[:, c : c + 1])
+        return _Stack(self.a[:, c : c + 1])
 
     def _apply(self, fn, args):
         # A value that is not samples gets a leading axis (numpy rank promotion, explicit).
@@ -328,9 +325,6 @@ class _Rows(_Stack):
 
     def sum(self):
         return _tree(jnp.add, self.a)
-
-    def any(self):
-        return _tree(jnp.logical_or, self.a)
 
     def all(self):
         return _tree(jnp.logical_and, self.a)
