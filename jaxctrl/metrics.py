@@ -563,10 +563,9 @@ def _reference_events(t, rs):
     The reference is zero before ``t = 0``, so a reference that starts non-zero jumps at 0.
     """
     tol = 1e-6 * (1.0 + abs(rs).max())
-    # Second differences, with r = 0 before the first sample: the one at t[1] ...
-    first = (rs[1] - rs[0]) - rs[0] if len(rs) > 1 else None
-    t_event = jnp.zeros((1,), rs[0].dtype)
-    if first is not None:
+    t_event = jnp.zeros((1,), rs.dtype)
+    if len(rs) > 1:  # second differences, with r = 0 before the first sample: the one at t[1] ...
+        first = (rs[1] - rs[0]) - rs[0]
         t_event = jnp.where(jnp.any(jnp.abs(first) > tol, keepdims=True), t[1], t_event)
     if len(rs) > 2:  # ... and the later ones
         d2 = (rs[2:] - rs[1:-1]) - (rs[1:-1] - rs[:-2])
