@@ -13,6 +13,7 @@
 from importlib.metadata import PackageNotFoundError, version
 
 from jaxctrl import actuators, analysis, controllers, elements, metrics, plants, sensors, signals, tuning
+from jaxctrl._experiment import Experiment, ExperimentError, experiment
 from jaxctrl._types import Controller, Element, Plant, RefSample, Signal
 from jaxctrl.loop import (
     Drift,
@@ -27,7 +28,7 @@ from jaxctrl.loop import (
     schedule,
 )
 from jaxctrl.metrics import CLASSES
-from jaxctrl.sweep import sweep
+from jaxctrl.sweeps import sweep
 from jaxctrl.tuning import TuneResult, tune
 
 try:
@@ -40,6 +41,8 @@ __all__ = [
     "Controller",
     "Drift",
     "Element",
+    "Experiment",
+    "ExperimentError",
     "Plant",
     "RefSample",
     "Result",
@@ -56,6 +59,7 @@ __all__ = [
     "default_params",
     "drift",
     "elements",
+    "experiment",
     "metrics",
     "plants",
     "rollout",

@@ -4,7 +4,7 @@
 
 * two axes: the classification of every cell in its colour (legend with counts), contours of a
   metric over the stable cells, axes scaled as swept (log where log), the analytic
-  Routh-Hurwitz boundary of LTI loops (:mod:`jaxctrl.sweep._boundary`) and the best point;
+  Routh-Hurwitz boundary of LTI loops (:mod:`jaxctrl.sweeps._boundary`) and the best point;
 * one axis: the metric against the axis with the stable bands shaded and a class strip;
 * more: a facet grid over a third axis (others at their middle value), or the slice given by
   ``at`` (``{"plant.delay": 0.5}``, nearest swept value);
@@ -76,7 +76,7 @@ def load_task(ds):
 
 
 def _axes_objects(ds, names):
-    from jaxctrl.sweep._spec import Axis
+    from jaxctrl.sweeps._spec import Axis
 
     info = _axis_info(ds)
     out = []
@@ -88,7 +88,7 @@ def _axes_objects(ds, names):
 
 def analytic_stable(ds, task, values: dict) -> tuple[np.ndarray | None, str]:
     """Routh-Hurwitz stability at ``values`` (``{axis name: (B,) array}``) and a label / reason."""
-    from jaxctrl.sweep._boundary import not_applicable, task_stable
+    from jaxctrl.sweeps._boundary import not_applicable, task_stable
 
     if task is None:
         return None, "task not rebuildable"
@@ -207,7 +207,7 @@ def _draw_2d(ax, ds, x, y, metric, task, fixed: dict, boundary=True, legend=True
             ax.plot([], [], "k--", lw=2.0, label=label)
         else:
             notes.append(f"no analytic boundary: {label}")
-    from jaxctrl.sweep import best_point
+    from jaxctrl.sweeps import best_point
 
     best = best_point(ds, metric)
     if best is not None:
@@ -284,7 +284,7 @@ def _draw_1d(fig, ds, x, metric, task, fixed, title):
             ax1.plot([], [], "k--", label=f"{label}: {'stable' if rh.all() else 'unstable'} throughout")
     else:
         title += f"\nno analytic boundary: {label}"
-    from jaxctrl.sweep import best_point
+    from jaxctrl.sweeps import best_point
 
     best = best_point(ds, metric)
     if best is not None and x in best["coords"]:
@@ -400,7 +400,7 @@ def _scatter(plt, ds, x, y, metric, task, title):
     ys = np.asarray(ds[y].values) if y else np.zeros_like(xs)
     colors = np.array([COLORS[CLASSES[c]] if c >= 0 else NOT_COMPUTED for c in cls])
     ax.scatter(xs, ys, c=colors, s=float(np.clip(40000 / max(len(xs), 1), 4, 40)), lw=0)
-    from jaxctrl.sweep import best_point
+    from jaxctrl.sweeps import best_point
 
     best = best_point(ds, metric) if cls.ndim == 1 and np.ndim(ds["stable"].values) == 1 else None
     if best is not None and x in best["coords"]:

@@ -20,27 +20,24 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
-
 from jaxctrl import _surrogate as SG
 from jaxctrl import actuators as A
 from jaxctrl import controllers as C
 from jaxctrl import plants as P
 from jaxctrl import sensors as SE
 from jaxctrl import signals as S
+from jaxctrl._experiment import Experiment, ExperimentError
 from jaxctrl.controllers import compensation as CP
 from jaxctrl.loop import (
     DRIFT_SHAPES,
     INTERPOLATIONS,
-    System,
     closed_loop,
     control_every,
     default_params,
     horizon_steps,
-    rollout,
 )
 from jaxctrl.loop import Drift as _Drift
 from jaxctrl.loop import Schedule as _Schedule
@@ -237,41 +234,25 @@ def schema() -> dict:
     }
 
 
-@dataclass
-class Task:
-    """A loaded task: the closed loop and everything ``rollout`` needs."""
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Task(Experiment):
+    """A loaded task file: an :class:`~jaxctrl.Experiment` that remembers its file.
 
-    name: str
-    path: Path | None
-    config: dict
-    system: System
-    reference: Any
-    params: dict
-    dt: float
-    steps: int
-    control_period: float | None
-    metric_samples: int = 512
-    blowup: float = 1e6
-    description: str = ""
+    ``path`` and ``config`` (the parsed table) are the task's own; dotted paths follow the task
+    schema (``SECTION.FIELD``, ``sim.x0``, ``drift.FIELD``) and reach deeper leaves of the params
+    (``controller.inner.kp``) the same way an experiment's do.
+    """
+
     extra: dict = field(default_factory=dict)
-
-    def run(self, params=None, record="metrics", **kw):
-        """One rollout of this task (params default to the task's own)."""
-        return rollout(
-            self.system,
-            self.params if params is None else params,
-            self.reference,
-            self.steps,
-            self.dt,
-            control_period=self.control_period,
-            record=record,
-            metric_samples=kw.pop("metric_samples", self.metric_samples),
-            blowup=kw.pop("blowup", self.blowup),
-            **kw,
-        )
 
     def param_path(self, path: str) -> tuple[str, ...]:
         """The params pytree keys behind a dotted task path (``sim.x0`` -> plant ``x0``)."""
+        parts = path.split(".")
+        if len(parts) > 2 and parts[0] in PARAM_SECTIONS and parts[0] != "drift":
+            try:
+                return Experiment.param_path(self, path)
+            except ExperimentError as exc:
+                raise TaskError(str(exc)) from None
         return param_path(self.config, path, self._where())
 
     def get(self, params, path: str):
@@ -286,19 +267,6 @@ class Task:
                 )
             node = node[k]
         return node
-
-    def set(self, params, path: str, value):
-        """A copy of ``params`` with the leaf at ``path`` replaced (no mutation).
-
-        The value takes the old leaf's dtype (so a new value never changes the jit signature);
-        its shape may differ (a scalar gain may become a per-channel vector).
-        """
-        keys = self.param_path(path)
-        old = self.get(params, path)
-        return _set_in(params, keys, jnp.asarray(value, dtype=jnp.result_type(old)))
-
-    def _where(self):
-        return str(self.path) if self.path else self.name
 
 
 def _set_in(tree, keys, value):

@@ -24,7 +24,7 @@ import pytest
 
 import jaxctrl as jc
 from jaxctrl import tasks
-from jaxctrl.sweep import (
+from jaxctrl.sweeps import (
     SweepError,
     clean_metrics,
     make_layout,
@@ -35,7 +35,7 @@ from jaxctrl.sweep import (
     sweep,
     task_stable,
 )
-from jaxctrl.sweep._spec import FLOAT_METRICS
+from jaxctrl.sweeps._spec import FLOAT_METRICS
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -347,14 +347,14 @@ n = 121
 
 KILL_SCRIPT = """
 import sys, time
-from jaxctrl.sweep import _store as S  # (jaxctrl.sweep the attribute is the function)
+from jaxctrl.sweeps import _store as S
 from jaxctrl import tasks
 real = S._Outputs.write
 def slow(self, *a, **k):
     time.sleep(0.25)  # keeps the run going long enough to be killed mid-way
     return real(self, *a, **k)
 S._Outputs.write = slow
-from jaxctrl.sweep import sweep
+from jaxctrl.sweeps import sweep
 sweep(tasks.load(sys.argv[1]), out=sys.argv[2], chunk=128, progress=False)
 """
 
@@ -404,7 +404,7 @@ SHARD_SCRIPT = """
 import json, sys
 import jax, numpy as np
 from jaxctrl import tasks
-from jaxctrl.sweep import sweep
+from jaxctrl.sweeps import sweep
 task = tasks.load(sys.argv[1])
 devs = jax.local_devices()
 four = sweep(task, chunk=148, progress=False, devices=devs)  # blocks of 4 x 37: 37 points per device
@@ -484,7 +484,7 @@ def test_divergent_points_never_reach_reductions_or_plots(tmp_path):
 def test_reduce_scenarios_masked_mean_and_max():
     import jax.numpy as jnp
 
-    from jaxctrl.sweep import reduce_scenarios
+    from jaxctrl.sweeps import reduce_scenarios
 
     nan = np.nan
     # 3 x 2 scenarios (axis a: mean, axis b: max); scenario (2, *) unstable, (1, 0) ise masked
@@ -591,7 +591,7 @@ def test_unswept_parameters_compiled_in_give_the_same_data(tmp_path, monkeypatch
     that passes every leaf as an argument, to float32 rounding."""
     import importlib
 
-    run_mod = importlib.import_module("jaxctrl.sweep._run")
+    run_mod = importlib.import_module("jaxctrl.sweeps._run")
     task = _cheap(tmp_path)
     axes = [{"path": "controller.kp", "lin": [-6.0, 8.0], "n": 9}, {"path": "controller.ki", "log": [0.1, 4.0], "n": 5}]
     folded = sweep(task, axes, progress=False, variables=["ise", "overshoot"])
@@ -652,7 +652,7 @@ import sys
 import jax
 jax.distributed.initialize(coordinator_address=sys.argv[3], num_processes=2, process_id=int(sys.argv[4]))
 from jaxctrl import tasks
-from jaxctrl.sweep import sweep
+from jaxctrl.sweeps import sweep
 ds = sweep(tasks.load(sys.argv[1]), out=sys.argv[2], chunk=128, progress=False)
 print("DONE", jax.process_index(), ds.attrs["run"]["chunks_computed"])
 """
@@ -712,7 +712,7 @@ def test_pinned_host_outputs_give_the_same_data(tmp_path, monkeypatch):
     CPU) are the data of the default path, over several chunks."""
     import importlib
 
-    run_mod = importlib.import_module("jaxctrl.sweep._run")
+    run_mod = importlib.import_module("jaxctrl.sweeps._run")
     task = _cheap(tmp_path)
     axes = [{"path": "controller.kp", "lin": [-6.0, 8.0], "n": 9}, {"path": "controller.ki", "log": [0.1, 4.0], "n": 5}]
     plain = sweep(task, axes, progress=False, variables=["ise"], chunk=10)
@@ -728,7 +728,7 @@ def test_default_unroll_per_platform_and_plant(tmp_path):
     """Accelerators get one kernel per 16 steps, CPUs and MJX plants a rolled loop."""
     from types import SimpleNamespace
 
-    from jaxctrl.sweep._run import default_unroll
+    from jaxctrl.sweeps._run import default_unroll
 
     task = _cheap(tmp_path)
     cpu, gpu = SimpleNamespace(platform="cpu"), SimpleNamespace(platform="gpu")
@@ -746,7 +746,7 @@ def test_second_sweep_with_new_axis_values_compiles_nothing(tmp_path, monkeypatc
     set of variables compiles anew."""
     import importlib
 
-    run_mod = importlib.import_module("jaxctrl.sweep._run")
+    run_mod = importlib.import_module("jaxctrl.sweeps._run")
     task = _cheap(tmp_path)
     axes = lambda lo: [  # noqa: E731
         {"path": "controller.kp", "lin": [lo, 8.0], "n": 9},
@@ -775,7 +775,7 @@ def test_second_sweep_with_new_axis_values_compiles_nothing(tmp_path, monkeypatc
 
 CORES_SCRIPT = """
 import sys
-from jaxctrl.sweep import use_cpu_cores
+from jaxctrl.sweeps import use_cpu_cores
 n = use_cpu_cores(int(sys.argv[1]))
 import jax
 print("RESULT", n, jax.local_device_count(), use_cpu_cores(2))
@@ -822,7 +822,7 @@ def test_cli_cpu_devices_shards_over_cores(tmp_path):
 @pytest.mark.parametrize("shape", [(64, 2048), (1, 3, 4096, 2), (5,), (2, 1)])
 def test_threaded_copy_into_a_block_of_the_output(monkeypatch, shape):
     """The chunk write's copy, split over threads: the block and nothing around it."""
-    from jaxctrl.sweep import _store
+    from jaxctrl.sweeps import _store
 
     monkeypatch.setattr(_store.os, "cpu_count", lambda: 16)
     monkeypatch.setattr(_store, "PARALLEL_COPY_BYTES", 1024)
@@ -852,7 +852,7 @@ def test_chunk_plan_caps(tmp_path, platform, n1, n2, out_bytes, ndev, chunks, sp
     """plan_chunks without a compile (a stand-in runner): caps per platform, outputs, splits."""
     from types import SimpleNamespace
 
-    from jaxctrl.sweep._run import plan_chunks
+    from jaxctrl.sweeps._run import plan_chunks
 
     task = _cheap(tmp_path)
     axes = [
@@ -898,7 +898,7 @@ def test_one_chunk_result_is_adopted_writable_and_equal(tmp_path):
 def test_sweep_guard_per_block_only_for_long_blocks():
     from jaxctrl import tasks
     from jaxctrl.commands.bench import _task
-    from jaxctrl.sweep._run import sweep_guard
+    from jaxctrl.sweeps._run import sweep_guard
 
     assert sweep_guard(_task(1000, 1e-3), 16) == "sample"  # 63-step blocks
     assert sweep_guard(tasks.load("sweep_pid_mass_damper"), 256) == "step"  # 8-step blocks

@@ -94,9 +94,9 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     from jax.sharding import Mesh, NamedSharding
     from jax.sharding import PartitionSpec as P
 
-    from jaxctrl.sweep import sweep
-    from jaxctrl.sweep._run import default_unroll, sweep_guard
-    from jaxctrl.sweep._summary import _device_info, _versions
+    from jaxctrl.sweeps import sweep
+    from jaxctrl.sweeps._run import default_unroll, sweep_guard
+    from jaxctrl.sweeps._summary import _device_info, _versions
 
     devices = jax.local_devices() if sharded else jax.local_devices()[:1]
     task = _task(steps, dt)

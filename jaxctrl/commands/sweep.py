@@ -54,7 +54,7 @@ def cmd_sweep(args) -> int:
     from pathlib import Path
 
     from jaxctrl import tasks
-    from jaxctrl.sweep import SweepError, sweep, use_cpu_cores
+    from jaxctrl.sweeps import SweepError, sweep, use_cpu_cores
 
     if args.cpu_devices != "1":  # before JAX's first computation
         try:

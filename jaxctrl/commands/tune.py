@@ -437,7 +437,7 @@ def tune_task(task, spec: TuneSpec | None = None, *, out=None, progress=False, f
 
     from jaxctrl import tuning as T
     from jaxctrl.cli import metrics_dict
-    from jaxctrl.sweep._summary import _device_info, _versions
+    from jaxctrl.sweeps._summary import _device_info, _versions
 
     spec = parse(task) if spec is None else spec
     if steps is not None or starts is not None:

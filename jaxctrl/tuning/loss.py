@@ -53,6 +53,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxctrl._experiment import Experiment
 from jaxctrl.loop import System, default_params, rollout
 
 TERMS = (
@@ -279,10 +280,10 @@ def _check_terms(terms, params):
 
 
 def rollout_loss(
-    system: System,
-    reference,
-    steps: int,
-    dt: float,
+    system: System | Experiment,
+    reference=None,
+    steps: int | None = None,
+    dt: float | None = None,
     *,
     terms: Mapping[str, float] | None = None,
     scenarios: Mapping | None = None,
@@ -304,7 +305,9 @@ def rollout_loss(
     """The standard tuning loss of a closed loop: ``loss(params) -> (value, aux)``.
 
     Args:
-      system, reference, steps, dt, control_period: the rollout (see :func:`jaxctrl.rollout`).
+      system, reference, steps, dt, control_period: the rollout (see :func:`jaxctrl.rollout`);
+        or an :class:`~jaxctrl.Experiment` (a task) as ``system``, which supplies
+        them and ``params`` (``rollout_loss(exp, terms={"iae": 1})``).
       terms: ``{term: weight}`` from :data:`TERMS` or params paths (default ``{"ise": 1}``).
       scenarios: ``{path: values}`` axes whose product the loss is robust over.
       reduce, alpha, temperature: how scenario losses are combined (:func:`reduce_scenarios`).
@@ -323,6 +326,16 @@ def rollout_loss(
       ``(n_scenarios,)`` and ``worst`` (the exact max over scenarios). Use it under ``jax.jit``,
       ``jax.vmap`` and ``jax.grad`` like any function.
     """
+    if isinstance(system, Experiment):
+        exp = system
+        system = exp.system
+        reference = exp.reference if reference is None else reference
+        steps = exp.steps if steps is None else steps
+        dt = exp.dt if dt is None else dt
+        control_period = exp.control_period if control_period is None else control_period
+        params = exp.params if params is None else params
+    elif reference is None or steps is None or dt is None:
+        raise TypeError("rollout_loss(system, reference, steps, dt, ...): give all four, or an Experiment alone")
     params = default_params(system, reference) if params is None else params
     terms = _check_terms({"ise": 1.0} if terms is None else dict(terms), params)
     if reduce not in REDUCTIONS:

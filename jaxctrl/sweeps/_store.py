@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from jaxctrl.metrics import CLASSES
-from jaxctrl.sweep._layout import Layout
-from jaxctrl.sweep._spec import FLOAT_METRICS, SweepSpec
+from jaxctrl.sweeps._layout import Layout
+from jaxctrl.sweeps._spec import FLOAT_METRICS, SweepSpec
 
 STORE = "sweep.zarr"
 PROGRESS = ".sweep_progress"
@@ -64,11 +64,18 @@ def _var_attrs(name):
 
 
 def fingerprint(task, spec: SweepSpec, metric_samples: int, dtype) -> tuple[str, dict]:
-    """A hash of everything that determines the data (not how it is computed)."""
+    """A hash of everything that determines the data (not how it is computed).
+
+    The experiment's identity (its params tree and the jaxpr of its rollout, see
+    :meth:`jaxctrl.Experiment.identity`), not its task file: a hand-built system
+    can never resume into a store of another, and two files that build the same loop agree.
+    """
     from jaxctrl import __version__
 
+    exp = task.identity(metric_samples)
+    exp.pop("name")
     ident = {
-        "config": task.config,
+        "experiment": exp,
         "sweep": spec.describe(),
         "variables": list(spec.variables),
         "metric_samples": metric_samples,

@@ -14,10 +14,10 @@ import numpy as np
 
 from jaxctrl.loop import control_every
 from jaxctrl.metrics import METRIC_NAMES, MetricConfig
-from jaxctrl.sweep._layout import Layout, make_layout, process_chunks
-from jaxctrl.sweep._spec import FLOAT_METRICS, SweepError, SweepSpec, parse
-from jaxctrl.sweep._store import _dtype_of, _Outputs, _var_attrs, fingerprint, manifest_attrs
-from jaxctrl.sweep._summary import _device_info, summarize
+from jaxctrl.sweeps._layout import Layout, make_layout, process_chunks
+from jaxctrl.sweeps._spec import FLOAT_METRICS, SweepError, SweepSpec, parse
+from jaxctrl.sweeps._store import _dtype_of, _Outputs, _var_attrs, fingerprint, manifest_attrs
+from jaxctrl.sweeps._summary import _device_info, summarize
 
 CONSTANT_LEAF_SIZE = 64  # unswept parameter leaves up to this many elements are compiled in
 
@@ -510,7 +510,7 @@ def _with_max_delay(task, spec: SweepSpec):
     for a in spec.axes:
         if a.path == "plant.delay":
             need = max(need, float(np.max(a.values)) if a.values is not None else max(a.lo, a.hi))
-    if need <= 0.0:
+    if need <= 0.0 or not task.config:  # a hand-built experiment sizes its own buffer (max_delay)
         return task
     ptab = task.config.get("plant", {})
     have = float(ptab.get("max_delay", ptab.get("delay", 0.0)))
@@ -548,13 +548,16 @@ def sweep(
     devices=None,
     progress: bool = True,
 ):
-    """Run ``task`` at every point of a grid or sample of parameters; return an xarray Dataset.
+    """Run an experiment at every point of a grid or sample of parameters; return an xarray Dataset.
 
     Args:
-      task: a :class:`jaxctrl.tasks.Task`, or a task file / built-in task name.
-      axes: axis tables (``[{"path": "controller.kp", "log": [0.1, 10], "n": 32}, ...]``);
-        default: the task's ``[sweep]`` table. The other keyword arguments override the keys of
-        the same name in that table (see ``docs/sweep.md``).
+      task: a :class:`jaxctrl.Experiment` (a hand-built system: see
+        :func:`jaxctrl.experiment`), a :class:`jaxctrl.tasks.Task` (an experiment from a task
+        file), or a task file / built-in task name.
+      axes: axis tables (``[{"path": "controller.kp", "log": [0.1, 10], "n": 32}, ...]``); a
+        path is any params leaf at any depth (``controller.inner.kp``); default: the task's
+        ``[sweep]`` table (an experiment without a task file must pass them). The other keyword
+        arguments override the keys of the same name in that table (see ``docs/sweep.md``).
       out: a directory: the results go to ``out/sweep.zarr`` chunk by chunk (a rerun resumes),
         with ``out/summary.json``; ``None`` keeps them in memory.
       force: overwrite ``out`` when it holds a different sweep (otherwise refused).
@@ -652,7 +655,7 @@ def sweep(
                     raise SweepError(
                         f"{outputs.dir}: holds a sweep of task {existing.get('task')!r} "
                         f"(fingerprint {existing.get('fingerprint')}); this is task {task.name!r} "
-                        f"(fingerprint {fp}) with a different task file or sweep: refused; use --force "
+                        f"(fingerprint {fp}) with different params, loop or sweep: refused; use --force "
                         "(force=True) to overwrite, or another directory"
                     )
                 existing = None

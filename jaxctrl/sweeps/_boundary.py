@@ -235,7 +235,9 @@ def task_stable(task, values: dict, axes) -> np.ndarray | None:
     if not_applicable(task) is not None:
         return None
     system = task.system
-    form = task.config.get("controller", {}).get("form", "parallel")
+    # A standard-form PID holds K, Ti, Td (jaxctrl.controllers.pid); a task file also says so.
+    form = (task.config or {}).get("controller", {}).get("form")
+    form = form or ("standard" if "K" in task.params["controller"] else "parallel")
 
     def one(vals):
         p = task.params

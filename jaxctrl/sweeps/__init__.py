@@ -5,17 +5,17 @@
     ds = jc.sweep(tasks.load("sweep_pid_mass_damper"), out="runs/pid")   # xarray.Dataset
     ds.stable.mean(), ds.ise.where(ds.stable).min()
 
-``jaxctrl.sweep`` (the attribute of the package) is the function; this module is
-``jaxctrl.sweep`` in ``sys.modules`` and its helpers import as ``from jaxctrl.sweep import ...``.
+``jaxctrl.sweep`` is the function; this package, ``jaxctrl.sweeps``, holds it and its helpers
+(``from jaxctrl.sweeps import parse, task_stable``).
 See ``docs/sweep.md`` for the ``[sweep]`` table, the store layout, masking and multi-process runs.
 """
 
-from jaxctrl.sweep._boundary import loop_stable, routh_stable, schur_stable, task_stable
-from jaxctrl.sweep._host import available_cores, use_cpu_cores
-from jaxctrl.sweep._layout import Layout, make_layout, process_chunks
-from jaxctrl.sweep._run import ChunkRunner, clean_metrics, default_budget, reduce_scenarios, sweep
-from jaxctrl.sweep._spec import Axis, SweepError, SweepSpec, parse
-from jaxctrl.sweep._summary import best_point, summarize
+from jaxctrl.sweeps._boundary import loop_stable, routh_stable, schur_stable, task_stable
+from jaxctrl.sweeps._host import available_cores, use_cpu_cores
+from jaxctrl.sweeps._layout import Layout, make_layout, process_chunks
+from jaxctrl.sweeps._run import ChunkRunner, clean_metrics, default_budget, reduce_scenarios, sweep
+from jaxctrl.sweeps._spec import Axis, SweepError, SweepSpec, parse
+from jaxctrl.sweeps._summary import best_point, summarize
 
 __all__ = [
     "Axis",

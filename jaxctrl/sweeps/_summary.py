@@ -8,7 +8,7 @@ import jax
 import numpy as np
 
 from jaxctrl.metrics import CLASSES, OSCILLATING
-from jaxctrl.sweep._spec import FLOAT_METRICS
+from jaxctrl.sweeps._spec import FLOAT_METRICS
 
 
 def _versions(packages=("jaxctrl", "jax", "jaxlib", "numpy", "xarray", "zarr", "scipy")) -> dict:
