@@ -9,6 +9,12 @@ Per controller period ``h = control_every * dt``::
         u = actuator(u_c)                what the plant gets
         x = plant.step(x, u, d(t), dt)
 
+The stages are module-level functions of the rollout's fixed inputs (:class:`Loop`) and the
+carry (:class:`Carry`), as in MJX's ``forward``: :func:`control_update` (sensor, controller),
+:func:`physics_step` (actuator, plant, guard, metrics), :func:`control_period` (one update and
+its physics steps), :func:`ticks` (a ``lax.scan`` over periods) and, when only metrics are
+recorded, :func:`metric_block` (one decimated sample and the periods up to the next).
+
 Metrics always use the true output ``y`` and the applied input ``u``. Everything is unbatched:
 ``jax.vmap`` over any params leaf gives a sweep, ``jax.grad`` gives tuning. Structure (plant,
 controller, steps, dt, record) is static; every number in ``params`` is traced, so new gains do
@@ -31,6 +37,8 @@ true plant output at the start of each physics step (see :mod:`jaxctrl.elements`
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from typing import Any, NamedTuple
 
@@ -270,6 +278,332 @@ def control_every(dt: float, control_period: float | None) -> int:
     return n
 
 
+@dataclasses.dataclass(frozen=True, eq=False)
+class Loop:
+    """What every stage of one rollout reads and none changes (like MJX's ``Model``).
+
+    Python values are static structure; ``params`` and ``plant_params`` hold traced arrays.
+    """
+
+    system: System
+    reference: Signal
+    params: dict  # the full params pytree (see default_params)
+    plant_params: dict  # params["plant"] prepared for dt (before any drift)
+    cfg: M.MetricConfig
+    dt: float  # physics step, s
+    n_sub: int  # physics steps per controller period
+    nr: int  # reference channels; the metrics read y[:nr]
+    blowup: float  # guard on |y|
+    unroll: int  # lax.scan unroll
+    full: bool  # a trajectory is recorded
+    step_guard: bool  # guard="step": checked after every physics step
+    keep_y: bool  # the output is carried (plant.costly_observe)
+    actuator_takes_y: bool  # actuator.apply takes the true output (a motor limit)
+
+    @functools.cached_property
+    def period_body(self):
+        """:func:`control_period` of this loop as a ``lax.scan`` body: one function object per
+        rollout, so every scan over controller periods reuses one trace (an MJX plant's step
+        is then traced and compiled once)."""
+        return functools.partial(control_period, self)
+
+
+class Carry(NamedTuple):
+    """The time loop's carry from one controller period to the next.
+
+    The element states are each element's own pytree, e.g. ``(2,)`` position and velocity of
+    a mass-spring-damper, a ``PIDState`` of ``(nu,)`` arrays.
+    """
+
+    x: Any  # plant state, (nx,) or a pytree (MJX: qpos, qvel, ...)
+    controller: Any  # controller state
+    actuator: Any  # actuator element state (delay line, backlash, ...), () when ideal
+    sensor: Any  # sensor element state (noise key, hold, filter, ...), () when ideal
+    metrics: M.MetricState  # streaming accumulators, (nr,) / (nu,) / (1,) leaves
+    y: jnp.ndarray | None  # (ny,) true output; None unless plant.costly_observe
+
+
+class PhysicsCarry(NamedTuple):
+    """The carry of the physics sub-steps of one controller period: :class:`Carry` without the
+    controller and sensor states, which only change at controller updates."""
+
+    x: Any  # plant state
+    actuator: Any  # actuator element state
+    metrics: M.MetricState  # streaming metric accumulators
+    y: jnp.ndarray | None  # (ny,) true output, or None (see Carry.y)
+
+
+def plant_params_at(loop: Loop, t) -> dict:
+    """Prepared plant params at time ``t`` (s): the drifted ones if the system drifts."""
+    system = loop.system
+    if not system.drift:
+        return loop.plant_params
+    horizon = loop.cfg.steps * loop.dt
+    drifted = drifted_params(loop.params["plant"], loop.params["drift"], system.drift, t, horizon)
+    return system.plant.prepare(drifted, loop.dt)
+
+
+def controller_params_at(loop: Loop, t) -> dict:
+    """Controller params at time ``t`` (s): the scheduled ones if the system has a schedule."""
+    pc = loop.params["controller"]
+    if loop.system.schedule is None:
+        return pc
+    return scheduled_params(pc, loop.params["schedule"], loop.system.schedule, t)
+
+
+def output(loop: Loop, x, y, t):
+    """True output ``(ny,)`` of state ``x`` at time ``t``: the carried ``y`` where observe is
+    costly, else recomputed from the state (one loop-carried array less; the guard keeps
+    ``y = observe(x)``)."""
+    return y if loop.keep_y else loop.system.plant.observe(plant_params_at(loop, t), x)
+
+
+def _tripped(loop: Loop, y, diverged):
+    """The guard: ``|y|`` past ``blowup`` (also true for NaN) or already diverged. (1,), like
+    the (1,) signals of a SISO loop: every value in the loop keeps one shape and XLA fuses an
+    unrolled block into one kernel (a () flag splits it; see plants._state)."""
+    return ~jnp.all(jnp.abs(y) <= loop.blowup, keepdims=True) | diverged
+
+
+def _keep(bad, old, new):
+    """``old`` where the guard tripped, else ``new`` (leaf by leaf)."""
+    return jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), old, new)
+
+
+def init_carry(loop: Loop, x0, y0, r0) -> Carry:
+    """The carry at ``t = 0``.
+
+    Args:
+      loop: the rollout's fixed inputs.
+      x0: initial plant state.
+      y0: (ny,) its output.
+      r0: (nr,) reference at ``t = 0``.
+
+    Returns:
+      :class:`Carry` with every element initialised and empty metric accumulators.
+    """
+    system, params = loop.system, loop.params
+    u_zero = jnp.zeros((system.plant.nu,), y0.dtype)
+    return Carry(
+        x=x0,
+        controller=system.controller.init(controller_params_at(loop, jnp.zeros((), y0.dtype)), y0),
+        actuator=system.actuator.init(params["actuator"], u_zero),
+        sensor=system.sensor.init(params["sensor"], y0),
+        metrics=M.init_state(loop.cfg, y0[: loop.nr], r0, u_zero),
+        y=y0 if loop.keep_y else None,
+    )
+
+
+def physics_step(loop: Loop, carry: PhysicsCarry, j, u_cmd, y_meas):
+    """Physics step ``j``: actuator, plant step over ``dt``, guard and metrics.
+
+    Args:
+      loop: the rollout's fixed inputs.
+      carry: the state at ``t_j = j dt``.
+      j: () int32 physics step index.
+      u_cmd: (nu,) controller output, held over the controller period.
+      y_meas: (ny,) sensor output the controller saw (recorded only).
+
+    Returns:
+      ``(carry, row)``: the state at ``t_{j+1}``, and the :class:`Trajectory` row of ``t_j``
+      (shapes without the steps axis) if a trajectory is recorded, else ``None``.
+    """
+    system, params, dt = loop.system, loop.params, loop.dt
+    plant = system.plant
+    t = j * dt
+    y = output(loop, carry.x, carry.y, t)
+    r = loop.reference.value(params["reference"], t)
+    d = jnp.broadcast_to(system.disturbance.value(params["disturbance"], t), (plant.nu,))
+    if loop.actuator_takes_y:
+        u, a_state = system.actuator.apply(params["actuator"], carry.actuator, u_cmd, dt, y=y)
+    else:
+        u, a_state = system.actuator.apply(params["actuator"], carry.actuator, u_cmd, dt)
+    pp_t = plant_params_at(loop, t)
+    x_new = plant.step(pp_t, carry.x, u, d, dt)
+    y_new = plant.observe(pp_t, x_new) if loop.keep_y or loop.step_guard else None
+    if loop.step_guard:
+        bad = _tripped(loop, y_new, carry.metrics.diverged)
+        x_new = _keep(bad, carry.x, x_new)
+        y_new = _keep(bad, y, y_new) if loop.keep_y else None
+    else:  # checked once per sample block (see `guarded`)
+        bad = jnp.zeros((1,), bool)
+    ms = M.update_state(loop.cfg, carry.metrics, j, y[: loop.nr], r, u, bad)
+    row = Trajectory(t, y, y_meas, r, u_cmd, u, d) if loop.full else None
+    return PhysicsCarry(x_new, a_state, ms, y_new), row
+
+
+def control_update(loop: Loop, carry: Carry, t):
+    """The controller update at time ``t``: sensor, then controller.
+
+    Args:
+      loop: the rollout's fixed inputs.
+      carry: the state at ``t`` (s), the start of a controller period of ``h = n_sub dt``.
+      t: () time, s.
+
+    Returns:
+      ``(carry, u_cmd, y_meas)``: controller and sensor states updated, the command ``(nu,)``
+      held over the period and the measurement ``(ny,)`` it was computed from.
+    """
+    system, params = loop.system, loop.params
+    h = loop.n_sub * loop.dt
+    y_meas, s_state = system.sensor.apply(params["sensor"], carry.sensor, output(loop, carry.x, carry.y, t), h)
+    ref = signals.sample(loop.reference, params["reference"], t)
+    u_cmd, c_state = system.controller.update(controller_params_at(loop, t), carry.controller, ref, y_meas, h)
+    u_cmd = jnp.broadcast_to(u_cmd, (system.plant.nu,))
+    return carry._replace(controller=c_state, sensor=s_state), u_cmd, y_meas
+
+
+def control_period(loop: Loop, carry: Carry, i):
+    """Controller period ``i``: one :func:`control_update`, then ``n_sub`` physics steps.
+
+    Args:
+      loop: the rollout's fixed inputs.
+      carry: the state at ``t = i h``.
+      i: () int32 controller tick.
+
+    Returns:
+      ``(carry, rows)``: the state at ``(i + 1) h``, and the :class:`Trajectory` rows of the
+      period (each ``(n_sub, ...)``) or ``None``.
+    """
+    n_sub = loop.n_sub
+    t = i * (n_sub * loop.dt)
+    carry, u_cmd, y_meas = control_update(loop, carry, t)
+    inner = PhysicsCarry(carry.x, carry.actuator, carry.metrics, carry.y)
+    if n_sub == 1:
+        inner, rows = physics_step(loop, inner, i, u_cmd, y_meas)
+        rows = None if rows is None else jax.tree.map(lambda a: a[None], rows)
+    else:
+        js = i * n_sub + jnp.arange(n_sub)
+        inner, rows = jax.lax.scan(
+            lambda c, j: physics_step(loop, c, j, u_cmd, y_meas), inner, js, unroll=min(loop.unroll, n_sub)
+        )
+    return carry._replace(x=inner.x, actuator=inner.actuator, metrics=inner.metrics, y=inner.y), rows
+
+
+def ticks(loop: Loop, carry: Carry, i0, n: int):
+    """Run ``n`` controller periods from tick ``i0``: ``(carry, rows)``, rows ``(n, n_sub, ...)``."""
+    unroll = max(1, min(loop.unroll, n)) if loop.n_sub == 1 else 1
+    return jax.lax.scan(loop.period_body, carry, i0 + jnp.arange(n), unroll=unroll)
+
+
+def guarded_ticks(loop: Loop, carry: Carry, i0, n: int) -> Carry:
+    """:func:`ticks` for a block the sample guard may undo: the first ticks (one unrolled group)
+    are written out ahead of the loop. The loop then starts from buffers of its own, so the
+    block's start state stays alive for the undo without a copy: XLA copies every carried
+    array of a loop whose initial value is still read after it (five 16 MB copies per block
+    of a 4M-point PID sweep on an H200). Not for MJX plants: their step, the bulk of their
+    compile time, would be compiled a second time."""
+    if loop.step_guard or loop.system.plant.costly_observe:
+        return ticks(loop, carry, i0, n)[0]
+    k = min(n, max(1, loop.unroll) if loop.n_sub == 1 else 1)
+    for j in range(k):
+        carry, _ = control_period(loop, carry, i0 + j)
+    return ticks(loop, carry, i0 + k, n - k)[0] if n > k else carry
+
+
+def guarded(loop: Loop, run, carry: Carry, t_end) -> Carry:
+    """``run(carry)``, undone as a whole if it ends past the guard or NaN (``guard="sample"``):
+    the state at the start, marked diverged, is kept and frozen from then on."""
+    new = run(carry)
+    if loop.step_guard:
+        return new
+    bad = _tripped(loop, output(loop, new.x, new.y, t_end), carry.metrics.diverged)
+    frozen = carry._replace(metrics=carry.metrics._replace(diverged=bad))
+    return _keep(bad, frozen, new._replace(metrics=new.metrics._replace(diverged=bad)))
+
+
+def metric_block(loop: Loop, carry: Carry, b):
+    """Metric sample block ``b``: the sample at its start, then its ``decimation`` physics steps.
+
+    Args:
+      loop: the rollout's fixed inputs (``record="metrics"``).
+      carry: the state at ``t_b = b * decimation * dt``.
+      b: () int32 block index.
+
+    Returns:
+      ``(carry, (y, r))``: the state at the block's end (undone if the sample guard trips), and
+      the sample ``(nr,)`` output and ``(nr,)`` reference at ``t_b``.
+    """
+    cfg, dt = loop.cfg, loop.dt
+    per = cfg.decimation // loop.n_sub
+    t = (b * cfg.decimation) * dt
+    y = output(loop, carry.x, carry.y, t)[: loop.nr]
+    r = loop.reference.value(loop.params["reference"], t)
+    t_end = ((b + 1) * cfg.decimation) * dt
+    carry = guarded(loop, lambda c: guarded_ticks(loop, c, b * per, per), carry, t_end)
+    return carry, (y, r)
+
+
+def _run_trajectory(loop: Loop, carry: Carry, checkpoint: bool):
+    """Every physics step recorded: ``(carry, trajectory)``, trajectory leaves ``(steps, ...)``."""
+    steps = loop.cfg.steps
+    n_ctrl = steps // loop.n_sub
+    if checkpoint and n_ctrl > 1:
+        carry, rows = _segmented(loop, carry, n_ctrl)
+    else:
+        carry, rows = ticks(loop, carry, 0, n_ctrl)
+    return carry, jax.tree.map(lambda a: a.reshape((steps,) + a.shape[2:]), rows)
+
+
+def _run_metric_blocks(loop: Loop, carry: Carry, checkpoint: bool):
+    """Streaming metrics: ``(carry, ys, rs)``, the samples ``(n_samples, nr)`` of the output and
+    the reference.
+
+    The time-domain metrics read the output every ``decimation`` steps: outputs of an outer
+    scan over sample blocks, so the carry stays O(1) and nothing is written per step.
+    """
+    cfg = loop.cfg
+    n_ctrl = cfg.steps // loop.n_sub
+    per = cfg.decimation // loop.n_sub
+    n_blocks = cfg.n_samples
+
+    def block(c, b):
+        return metric_block(loop, c, b)
+
+    if checkpoint:
+        block = jax.checkpoint(block)
+
+    # The final-window sums are not carried through the sample blocks that end before the
+    # final window (two loop-carried arrays fewer for most of the run; the sums they would
+    # add are exact zeros). MJX plants keep one carry structure: a second block body would
+    # compile the plant step again.
+    n1 = 0 if loop.system.plant.costly_observe else min(n_blocks, cfg.final_start // cfg.decimation)
+    parts = []
+    if n1:
+        early = carry._replace(metrics=M.without_final(carry.metrics))
+        carry, out = jax.lax.scan(block, early, jnp.arange(n1))
+        carry = carry._replace(metrics=M.open_final(carry.metrics))
+        parts.append(out)
+    if n_blocks > n1:
+        carry, out = jax.lax.scan(block, carry, jnp.arange(n1, n_blocks))
+        parts.append(out)
+    if len(parts) == 1:
+        ys, rs = parts[0]
+    else:  # the samples of both parts, in time order
+        ys, rs = (jnp.concatenate(z) for z in zip(*parts, strict=True))
+    if n_ctrl > n_blocks * per:
+        rest = n_ctrl - n_blocks * per
+        carry = guarded(loop, lambda c: guarded_ticks(loop, c, n_blocks * per, rest), carry, cfg.steps * loop.dt)
+    return carry, ys, rs
+
+
+def _metrics(loop: Loop, ms: M.MetricState, ys, rs, names) -> dict:
+    """The metrics dict from the final accumulators ``ms`` and the samples ``ys``, ``rs``
+    (``(n, nr)``), restricted to ``names`` (all if ``None``)."""
+    # A barrier per leaf: XLA must not fuse the loop's last steps into every metric that
+    # reads them (it duplicates the producer, an unrolled tail of RK4 steps, into each
+    # consumer); one per leaf, so the accumulators of metrics not returned stay dead code.
+    ms, ys = jax.tree.map(jax.lax.optimization_barrier, (ms, ys))
+    pr = loop.params["reference"]
+    mets = M.finalize(loop.cfg, ms, ys, rs, _final_reference(loop.reference, pr, loop.cfg, loop.dt))
+    if names is not None:
+        unknown = set(names) - set(mets)
+        if unknown:
+            raise ValueError(f"unknown metrics {sorted(unknown)}; known: {M.METRIC_NAMES}")
+        mets = {k: mets[k] for k in names}
+    return mets
+
+
 def rollout(
     system: System,
     params: dict,
@@ -333,24 +667,8 @@ def rollout(
     n_sub = control_every(dt, control_period)
     if steps % n_sub:
         raise ValueError(f"steps = {steps} must be a multiple of control_period / dt = {n_sub}")
-    n_ctrl = steps // n_sub
-    h = n_sub * dt
-    plant, ctrl, act, sen, dist = system.plant, system.controller, system.actuator, system.sensor, system.disturbance
+    plant = system.plant
     pp = plant.prepare(params["plant"], dt)
-    pc, pa, ps, pd, pr = (params[k] for k in ("controller", "actuator", "sensor", "disturbance", "reference"))
-    horizon = steps * dt
-    act_takes_y = takes_output(act)
-
-    def plant_params_at(t):
-        if not system.drift:
-            return pp
-        return plant.prepare(drifted_params(params["plant"], params["drift"], system.drift, t, horizon), dt)
-
-    def controller_params_at(t):
-        if system.schedule is None:
-            return pc
-        return scheduled_params(pc, params["schedule"], system.schedule, t)
-
     full = record != "metrics"
     if full:
         cfg = M.MetricConfig(steps=steps, dt=dt, decimation=1, control_every=n_sub)
@@ -359,181 +677,50 @@ def rollout(
 
     x0 = plant.init(pp)
     y0 = plant.observe(pp, x0)
-    r0 = reference.value(pr, jnp.zeros((), y0.dtype))
-    nr = r0.shape[0]
-    u_zero = jnp.zeros((plant.nu,), y0.dtype)
-    # The output is carried only where observe is costly (forward kinematics); otherwise it is
-    # recomputed from the state, one loop-carried array less (the guard keeps y = observe(x)).
-    keep_y = plant.costly_observe
-    carry0 = (
-        x0,
-        ctrl.init(controller_params_at(jnp.zeros((), y0.dtype)), y0),
-        act.init(pa, u_zero),
-        sen.init(ps, y0),
-        M.init_state(cfg, y0[:nr], r0, u_zero),
-        y0 if keep_y else None,
+    r0 = reference.value(params["reference"], jnp.zeros((), y0.dtype))
+    loop = Loop(
+        system=system,
+        reference=reference,
+        params=params,
+        plant_params=pp,
+        cfg=cfg,
+        dt=dt,
+        n_sub=n_sub,
+        nr=r0.shape[0],
+        blowup=blowup,
+        unroll=unroll,
+        full=full,
+        step_guard=guard == "step",
+        keep_y=plant.costly_observe,
+        actuator_takes_y=takes_output(system.actuator),
     )
-
-    def output(x, y, t):
-        return y if keep_y else plant.observe(plant_params_at(t), x)
-
-    step_guard = guard == "step"
-
-    def tripped(y, diverged):
-        """The guard: ``|y|`` past ``blowup`` (also true for NaN) or already diverged. (1,), like
-        the (1,) signals of a SISO loop: every value in the loop keeps one shape and XLA fuses an
-        unrolled block into one kernel (a () flag splits it; see plants._state)."""
-        return ~jnp.all(jnp.abs(y) <= blowup, keepdims=True) | diverged
-
-    def keep(bad, old, new):
-        """``old`` where the guard tripped, else ``new`` (leaf by leaf)."""
-        return jax.tree.map(lambda a, b: jnp.where(bad if a.ndim else bad[0], a, b), old, new)
-
-    def guarded(run, carry, t_end):
-        """``run(carry)``, undone as a whole if it ends past the guard or NaN (``guard="sample"``)."""
-        new = run(carry)
-        if step_guard:
-            return new
-        bad = tripped(output(new[0], new[5], t_end), carry[4].diverged)
-        frozen = carry[:4] + (carry[4]._replace(diverged=bad),) + carry[5:]
-        return keep(bad, frozen, new[:4] + (new[4]._replace(diverged=bad),) + new[5:])
-
-    def physics(carry, j, u_cmd, y_meas):
-        x, a_state, ms, y = carry
-        t = j * dt
-        y = output(x, y, t)
-        r = reference.value(pr, t)
-        d = jnp.broadcast_to(dist.value(pd, t), (plant.nu,))
-        if act_takes_y:
-            u, a_state = act.apply(pa, a_state, u_cmd, dt, y=y)
-        else:
-            u, a_state = act.apply(pa, a_state, u_cmd, dt)
-        pp_t = plant_params_at(t)
-        x_new = plant.step(pp_t, x, u, d, dt)
-        y_new = plant.observe(pp_t, x_new) if keep_y or step_guard else None
-        if step_guard:
-            bad = tripped(y_new, ms.diverged)
-            x_new = keep(bad, x, x_new)
-            y_new = keep(bad, y, y_new) if keep_y else None
-        else:  # checked once per sample block (see `guarded`)
-            bad = jnp.zeros((1,), bool)
-        ms = M.update_state(cfg, ms, j, y[:nr], r, u, bad)
-        out = Trajectory(t, y, y_meas, r, u_cmd, u, d) if full else None
-        return (x_new, a_state, ms, y_new), out
-
-    def control(carry, i):
-        x, c_state, a_state, s_state, ms, y = carry
-        t = i * h
-        y_meas, s_state = sen.apply(ps, s_state, output(x, y, t), h)
-        ref = signals.sample(reference, pr, t)
-        u_cmd, c_state = ctrl.update(controller_params_at(t), c_state, ref, y_meas, h)
-        u_cmd = jnp.broadcast_to(u_cmd, (plant.nu,))
-        inner = (x, a_state, ms, y)
-        if n_sub == 1:
-            inner, out = physics(inner, i, u_cmd, y_meas)
-            out = None if out is None else jax.tree.map(lambda a: a[None], out)
-        else:
-            js = i * n_sub + jnp.arange(n_sub)
-            inner, out = jax.lax.scan(lambda c, j: physics(c, j, u_cmd, y_meas), inner, js, unroll=min(unroll, n_sub))
-        x, a_state, ms, y = inner
-        return (x, c_state, a_state, s_state, ms, y), out
-
-    def ticks(carry, i0, n):
-        """Run ``n`` controller periods from tick ``i0``."""
-        return jax.lax.scan(control, carry, i0 + jnp.arange(n), unroll=max(1, min(unroll, n)) if n_sub == 1 else 1)
-
-    def guarded_ticks(carry, i0, n):
-        """``ticks`` for a block the sample guard may undo: the first ticks (one unrolled group)
-        are written out ahead of the loop. The loop then starts from buffers of its own, so the
-        block's start state stays alive for the undo without a copy: XLA copies every carried
-        array of a loop whose initial value is still read after it (five 16 MB copies per block
-        of a 4M-point PID sweep, 6 % of its time on an H200). Not for MJX plants: their step,
-        the bulk of their compile time, would be compiled a second time."""
-        if step_guard or plant.costly_observe:
-            return ticks(carry, i0, n)[0]
-        k = min(n, max(1, unroll) if n_sub == 1 else 1)
-        for j in range(k):
-            carry, _ = control(carry, i0 + j)
-        return ticks(carry, i0 + k, n - k)[0] if n > k else carry
-
+    carry = init_carry(loop, x0, y0, r0)
     if full:
-        if checkpoint and n_ctrl > 1:
-            carry, outs = _segmented(ticks, carry0, n_ctrl)
-        else:
-            carry, outs = ticks(carry0, 0, n_ctrl)
-        traj = jax.tree.map(lambda a: a.reshape((steps,) + a.shape[2:]), outs)
-        ys, rs = traj.y[:, :nr], traj.r
+        carry, traj = _run_trajectory(loop, carry, checkpoint)
+        ys, rs = traj.y[:, : loop.nr], traj.r
     else:
-        # The time-domain metrics read the output every `decimation` steps: outputs of an outer
-        # scan over sample blocks, so the carry stays O(1) and nothing is written per step.
-        per = cfg.decimation // n_sub
-        n_blocks = cfg.n_samples
-
-        def block(carry, b):
-            t = (b * cfg.decimation) * dt
-            y = output(carry[0], carry[5], t)[:nr]
-            r = reference.value(pr, t)
-            carry = guarded(lambda c: guarded_ticks(c, b * per, per), carry, ((b + 1) * cfg.decimation) * dt)
-            return carry, (y, r)
-
-        if checkpoint:
-            block = jax.checkpoint(block)
-
-        # The final-window sums are not carried through the sample blocks that end before the
-        # final window (two loop-carried arrays fewer for most of the run; the sums they would
-        # add are exact zeros). MJX plants keep one carry structure: a second block body would
-        # compile the plant step again.
-        n1 = 0 if plant.costly_observe else min(n_blocks, cfg.final_start // cfg.decimation)
-        parts = []
-        if n1:
-            early = carry0[:4] + (M.without_final(carry0[4]),) + carry0[5:]
-            carry, out = jax.lax.scan(block, early, jnp.arange(n1))
-            carry = carry[:4] + (M.open_final(carry[4]),) + carry[5:]
-            parts.append(out)
-        else:
-            carry = carry0
-        if n_blocks > n1:
-            carry, out = jax.lax.scan(block, carry, jnp.arange(n1, n_blocks))
-            parts.append(out)
-        if len(parts) == 1:
-            ys, rs = parts[0]
-        else:  # the samples of both parts, in time order
-            ys, rs = (jnp.concatenate(z) for z in zip(*parts, strict=True))
-        if n_ctrl > n_blocks * per:
-            rest = n_ctrl - n_blocks * per
-            carry = guarded(lambda c: guarded_ticks(c, n_blocks * per, rest), carry, steps * dt)
+        carry, ys, rs = _run_metric_blocks(loop, carry, checkpoint)
         traj = None
-    mets = None
-    if record != "trajectory":
-        # A barrier per leaf: XLA must not fuse the loop's last steps into every metric that
-        # reads them (it duplicates the producer, an unrolled tail of RK4 steps, into each
-        # consumer); one per leaf, so the accumulators of metrics not returned stay dead code.
-        ms, ys = jax.tree.map(jax.lax.optimization_barrier, (carry[4], ys))
-        mets = M.finalize(cfg, ms, ys, rs, _final_reference(reference, pr, cfg, dt))
-        if metrics is not None:
-            unknown = set(metrics) - set(mets)
-            if unknown:
-                raise ValueError(f"unknown metrics {sorted(unknown)}; known: {M.METRIC_NAMES}")
-            mets = {k: mets[k] for k in metrics}
+    mets = _metrics(loop, carry.metrics, ys, rs, metrics) if record != "trajectory" else None
     return Result(mets, traj)
 
 
-def _segmented(ticks, carry0, n_ctrl: int):
-    """``ticks(carry0, 0, n_ctrl)`` as an outer scan over about ``sqrt(n_ctrl)`` segments, each
-    under ``jax.checkpoint`` (its residuals are recomputed on the backward pass), plus a tail."""
+def _segmented(loop: Loop, carry: Carry, n_ctrl: int):
+    """``ticks(loop, carry, 0, n_ctrl)`` as an outer scan over about ``sqrt(n_ctrl)`` segments,
+    each under ``jax.checkpoint`` (its residuals are recomputed on the backward pass), plus a tail."""
     seg = max(1, math.isqrt(n_ctrl))
     n_seg, rest = divmod(n_ctrl, seg)
 
     @jax.checkpoint
-    def segment(carry, s):
-        return ticks(carry, s * seg, seg)
+    def segment(c, s):
+        return ticks(loop, c, s * seg, seg)
 
-    carry, outs = jax.lax.scan(segment, carry0, jnp.arange(n_seg))
-    outs = jax.tree.map(lambda a: a.reshape((n_seg * seg,) + a.shape[2:]), outs)
+    carry, rows = jax.lax.scan(segment, carry, jnp.arange(n_seg))
+    rows = jax.tree.map(lambda a: a.reshape((n_seg * seg,) + a.shape[2:]), rows)
     if rest:
-        carry, tail = ticks(carry, n_seg * seg, rest)
-        outs = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), outs, tail)
-    return carry, outs
+        carry, tail = ticks(loop, carry, n_seg * seg, rest)
+        rows = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), rows, tail)
+    return carry, rows
 
 
 def _final_reference(reference: Signal, pr, cfg: M.MetricConfig, dt: float):
