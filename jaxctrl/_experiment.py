@@ -136,6 +136,15 @@ class Experiment:
         """A copy with some fields changed (``exp.replace(params=...)``)."""
         return dataclasses.replace(self, **changes)
 
+    def sized_for(self, maxima: dict) -> Experiment:
+        """This experiment with static buffers large enough for ``{path: largest value}``.
+
+        A delay line's length is static (a shape): a sweep calls this with the largest value of
+        each axis before it compiles. A hand-built experiment is returned as it is (build its
+        plant with ``max_delay`` for delays beyond its own); a task rebuilds its plant.
+        """
+        return self
+
     def identity(self, metric_samples: int | None = None) -> dict:
         """What determines this experiment's results: for fingerprints of stores and checkpoints.
 

@@ -255,6 +255,16 @@ class Task(Experiment):
                 raise TaskError(str(exc)) from None
         return param_path(self.config, path, self._where())
 
+    def sized_for(self, maxima: dict) -> Task:
+        """The task rebuilt with a delay buffer for the largest ``plant.delay`` in ``maxima``."""
+        need = float(maxima.get("plant.delay", 0.0))
+        ptab = self.config.get("plant", {})
+        if need <= 0.0 or float(ptab.get("max_delay", ptab.get("delay", 0.0))) >= need:
+            return self
+        config = copy.deepcopy(self.config)
+        config["plant"]["max_delay"] = need
+        return build(config, self._where(), self.path)
+
     def get(self, params, path: str):
         node = params
         for k in self.param_path(path):

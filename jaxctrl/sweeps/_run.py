@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import time
@@ -498,29 +497,20 @@ def plan_chunks(
 
 def _resolve_task(task):
     if isinstance(task, str | os.PathLike):
-        from jaxctrl import tasks
-
-        return tasks.load(task)
+        raise TypeError(
+            f"sweep: expected an Experiment, got the name {str(task)!r}: load a task file first "
+            "(jaxctrl.tasks.load(name)) or build one (jaxctrl.experiment(system, reference, ...))"
+        )
     return task
 
 
-def _with_max_delay(task, spec: SweepSpec):
-    """Rebuild the task with a delay buffer long enough for the largest swept ``plant.delay``."""
-    need = 0.0
+def _sized_for_axes(task, spec: SweepSpec):
+    """The experiment with static buffers that hold the axes' largest values (a plant's delay)."""
+    need = {}
     for a in spec.axes:
-        if a.path == "plant.delay":
-            need = max(need, float(np.max(a.values)) if a.values is not None else max(a.lo, a.hi))
-    if need <= 0.0 or not task.config:  # a hand-built experiment sizes its own buffer (max_delay)
-        return task
-    ptab = task.config.get("plant", {})
-    have = float(ptab.get("max_delay", ptab.get("delay", 0.0)))
-    if have >= need:
-        return task
-    from jaxctrl import tasks
-
-    config = copy.deepcopy(task.config)
-    config["plant"]["max_delay"] = need
-    return tasks.build(config, str(task.path) if task.path else task.name, task.path)
+        top = float(np.max(a.values)) if a.values is not None else max(a.lo, a.hi)
+        need[a.path] = max(need.get(a.path, -np.inf), top)
+    return task.sized_for(need)
 
 
 def _barrier(name: str):
@@ -551,9 +541,8 @@ def sweep(
     """Run an experiment at every point of a grid or sample of parameters; return an xarray Dataset.
 
     Args:
-      task: a :class:`jaxctrl.Experiment` (a hand-built system: see
-        :func:`jaxctrl.experiment`), a :class:`jaxctrl.tasks.Task` (an experiment from a task
-        file), or a task file / built-in task name.
+      task: a :class:`jaxctrl.Experiment`: a hand-built system (:func:`jaxctrl.experiment`)
+        or a :class:`jaxctrl.tasks.Task` (``tasks.load(name)``, an experiment from a task file).
       axes: axis tables (``[{"path": "controller.kp", "log": [0.1, 10], "n": 32}, ...]``); a
         path is any params leaf at any depth (``controller.inner.kp``); default: the task's
         ``[sweep]`` table (an experiment without a task file must pass them). The other keyword
@@ -596,7 +585,7 @@ def sweep(
         chunk=chunk,
     )
     spec = parse(task, None, **overrides)
-    task = _with_max_delay(task, spec)
+    task = _sized_for_axes(task, spec)
     spec = parse(task, None, **overrides)
     nproc, pid = jax.process_count(), jax.process_index()
     if nproc > 1 and out is None:
