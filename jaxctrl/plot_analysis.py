@@ -37,10 +37,8 @@ def root_locus(
         gains = np.geomspace(ref * 1e-4, top, 600)
     gains = np.asarray(gains, float)
     P = A.root_locus(loop, gains, vary, pade_order)
-    p0, p1 = A.locus_polynomials(loop, vary, pade_order)
-    ol_poles = np.roots(A._trim(p0)) if A._trim(p0).size > 1 else np.zeros(0)
-    ol_zeros = np.roots(A._trim(p1)) if A._trim(p1).size > 1 else np.zeros(0)
-    nominal_poles = np.roots(A._trim(np.polyadd(p0, nominal * p1)))
+    ol_poles, ol_zeros = A.locus_ends(loop, vary, pade_order)
+    nominal_poles = A.poles_at(loop, nominal, vary, pade_order)
 
     fig, ax = plt.subplots(figsize=(7.0, 5.6))
     lg = np.log10(gains)
@@ -72,9 +70,7 @@ def root_locus(
     )
     crossing = []
     for g, kind in bounds:
-        cp = np.roots(A._trim(np.polyadd(p0, g * p1)))
-        on = cp[np.argsort(np.abs(cp.real))[:2]]
-        on = on[np.abs(on.real) <= 1e-3 * np.maximum(np.abs(on), 1.0)]
+        on = A.axis_poles(loop, g, vary, pade_order)
         crossing.append(on)
         word = "critical" if kind == "lost" else "stabilising"
         ax.scatter(
@@ -120,11 +116,7 @@ def bode(loop: A.Loop, path=None, *, title: str = ""):
     w = w[(w >= lo) & (w <= hi)]
     L = A.frequency_response(loop, w)
     mag = np.abs(L)
-    phase = np.degrees(np.unwrap(np.angle(L)))
-    # Anchor the unwrapped phase so that -180 deg crossings read as -180 (not +180).
-    if math.isfinite(m.phase_crossover_frequency):
-        ph_at = np.interp(m.phase_crossover_frequency, w, phase)
-        phase = phase - 360.0 * np.round((ph_at + 180.0) / 360.0)
+    phase = A.unwrapped_phase(L, w, m.phase_crossover_frequency)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
     a1.loglog(w, mag, lw=1.6)
     a1.axhline(1.0, color="k", lw=0.8, ls="--")
@@ -261,40 +253,6 @@ def nyquist(loop: A.Loop, path=None, *, title: str = ""):
 # Phase portraits.
 
 
-def integrate(f, starts, horizon: float, steps: int = 2000, box=None):
-    """RK4 trajectories of ``xdot = f(x)`` from ``starts`` (``(m, 2)``), vmapped: ``(m, steps + 1, 2)``.
-
-    Points after a trajectory leaves ``box`` (``(xmin, xmax, ymin, ymax)``, enlarged by half its
-    size) are ``nan``, so curves stop at the frame.
-    """
-    import jax
-    import jax.numpy as jnp
-
-    h = horizon / steps
-
-    def one(x0):
-        def body(x, _):
-            k1 = f(x)
-            k2 = f(x + 0.5 * h * k1)
-            k3 = f(x + 0.5 * h * k2)
-            k4 = f(x + h * k3)
-            xn = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-            return xn, xn
-
-        _, xs = jax.lax.scan(body, x0, None, length=steps)
-        return jnp.concatenate([x0[None], xs], axis=0)
-
-    xs = np.asarray(jax.jit(jax.vmap(one))(jnp.asarray(starts, jnp.result_type(float))), float)
-    if box is not None:
-        x0, x1, y0, y1 = box
-        dx, dy = 0.5 * (x1 - x0), 0.5 * (y1 - y0)
-        out = (xs[..., 0] < x0 - dx) | (xs[..., 0] > x1 + dx) | (xs[..., 1] < y0 - dy) | (xs[..., 1] > y1 + dy)
-        out |= ~np.all(np.isfinite(xs), axis=-1)
-        out = np.maximum.accumulate(out, axis=1)
-        xs = np.where(out[..., None], np.nan, xs)
-    return xs
-
-
 _FP_STYLE = {
     "stable_node": ("o", True),
     "stable_focus": ("o", True),
@@ -362,13 +320,13 @@ def phase_portrait(
             ]
         )
     starts = np.asarray(starts, float)
-    traj = integrate(f, starts, horizon, steps, box)
+    traj = A.integrate(f, starts, horizon, steps, box)
     colors = plt.get_cmap("tab10")
     for i in range(traj.shape[0]):
         ax.plot(traj[i, :, 0], traj[i, :, 1], lw=1.3, color=colors(i % 10), alpha=0.85)
         ax.plot(starts[i, 0], starts[i, 1], ".", color=colors(i % 10), ms=6)
     if highlight is not None:
-        ht = integrate(f, np.asarray(highlight, float)[None], horizon, steps, box)[0]
+        ht = A.integrate(f, np.asarray(highlight, float)[None], horizon, steps, box)[0]
         ax.plot(ht[:, 0], ht[:, 1], lw=2.6, color="tab:red", label="from x0")
         ax.plot(ht[0, 0], ht[0, 1], "o", color="tab:red", ms=7)
     if fixed:
@@ -413,7 +371,7 @@ def task_portrait(
     f, law = A.vector_field(system, params, reference, t_ref=t_ref, open_loop=open_loop)
     x0 = np.asarray(params["plant"]["x0"], float)
     if xlim is None or ylim is None:
-        tr = integrate(f, x0[None], horizon, 4000)[0]
+        tr = A.integrate(f, x0[None], horizon, 4000)[0]
         tr = tr[np.all(np.isfinite(tr), axis=1)]
         lo, hi = tr.min(0), tr.max(0)
         span = hi - lo  # per axis: the states have different units
@@ -462,7 +420,7 @@ def spring_gallery(path=None):
     fig, axes = plt.subplots(2, 3, figsize=(14, 8.6))
     for ax, (name, b, c) in zip(axes.ravel(), SPRING_CASES, strict=False):
         pl = plants.mass_spring_damper(m=1.0, b=b, k=c)
-        sysf = _open_field(pl)
+        sysf = A.open_field(pl)
         phase_portrait(sysf, (-2, 2), (-2, 2), ax=ax, horizon=12.0, labels=("x", "v"), title=name, density=1.0)
     axes.ravel()[-1].axis("off")
     axes.ravel()[-1].text(
@@ -483,7 +441,7 @@ def pendulum_gallery(path=None, *, b: float = 0.5):
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(14, 5.6))
     for ax, bb in zip(axes, (0.0, b), strict=True):
-        f = _open_field(plants.pendulum(m=1.0, l=1.0, b=bb))
+        f = A.open_field(plants.pendulum(m=1.0, l=1.0, b=bb))
         phase_portrait(
             f,
             (-2 * np.pi, 2 * np.pi),
@@ -498,17 +456,8 @@ def pendulum_gallery(path=None, *, b: float = 0.5):
     return _finish(fig, path)
 
 
-def _open_field(plant):
-    import jax.numpy as jnp
-
-    p = {k: jnp.asarray(v) for k, v in plant.params.items()}
-    z = jnp.zeros((plant.nu,), jnp.result_type(float))
-    return lambda x: plant.ode(p, x, z, z)
-
-
 __all__ = [
     "bode",
-    "integrate",
     "nyquist",
     "pendulum_gallery",
     "phase_portrait",

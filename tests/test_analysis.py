@@ -18,6 +18,7 @@ from scipy.optimize import brentq, linear_sum_assignment
 import jaxctrl as jc
 from jaxctrl import analysis as A
 from jaxctrl import cli
+from jaxctrl.analysis.frequency import _delay_free
 from jaxctrl.commands.analysis import ANALYZE_KEYS
 
 
@@ -193,7 +194,7 @@ def test_dead_time_pade_poles_near_exact_roots(x64):
 
     task = tasks.load("deadtime_fopdt_pi")
     loop = A.loop_of(task.system, task.params, task.reference)
-    num, den = A._delay_free(loop)
+    num, den = _delay_free(loop)
     theta = loop.delay
 
     def f(s):

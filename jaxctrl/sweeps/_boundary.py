@@ -18,13 +18,16 @@ linear and its stability is decided by the roots of one polynomial:
 
 ``N`` and ``D`` come from ``(A, B, C, D)`` without inverting anything: ``D(s) = det(sI - A)``
 (Faddeev-LeVerrier) and, for one input and one output, ``N(s) = det(sI - A + BC) - det(sI - A)
-+ D det(sI - A)``. The Routh array decides strict stability (every root in the open left
++ D det(sI - A)``. The Routh array (:func:`jaxctrl.analysis.routh_stable`, the batched form of
+the analysis report's Routh-Hurwitz) decides strict stability (every root in the open left
 half-plane); a zero in its first column counts as not stable (a root on the boundary).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from jaxctrl.analysis.routh import routh_stable
 
 PID_FAMILY = ("p", "pi", "pd", "pid")
 
@@ -57,56 +60,6 @@ def polyadd(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     m = max(a.shape[-1], b.shape[-1])
     pad = lambda x: np.concatenate([np.zeros(x.shape[:-1] + (m - x.shape[-1],)), x], axis=-1)  # noqa: E731
     return pad(np.asarray(a, np.float64)) + pad(np.asarray(b, np.float64))
-
-
-def _routh_fixed(c: np.ndarray) -> np.ndarray:
-    """Strict Hurwitz test for rows ``(B, m+1)`` with non-zero leading coefficient."""
-    c = c * np.sign(c[:, :1])
-    m = c.shape[1] - 1
-    if m == 0:
-        return np.ones(c.shape[0], bool)
-    width = m // 2 + 1
-    r0 = np.zeros((c.shape[0], width + 1))
-    r1 = np.zeros((c.shape[0], width + 1))
-    r0[:, : len(range(0, m + 1, 2))] = c[:, 0::2]
-    r1[:, : len(range(1, m + 1, 2))] = c[:, 1::2]
-    ok = (r0[:, 0] > 0) & (r1[:, 0] > 0)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        for _ in range(m - 1):
-            piv = r1[:, :1]
-            new = np.zeros_like(r0)
-            new[:, :-1] = (piv * r0[:, 1:] - r0[:, :1] * r1[:, 1:]) / piv
-            r0, r1 = r1, new
-            ok &= np.isfinite(r1[:, 0]) & (r1[:, 0] > 0)
-    return ok
-
-
-def routh_stable(coeffs, tol: float = 1e-12) -> np.ndarray:
-    """Routh-Hurwitz: every root of each polynomial strictly in the left half-plane.
-
-    Args:
-      coeffs: ``(..., n+1)`` real coefficients, highest power first. Leading coefficients
-        below ``tol`` times the row's largest magnitude are dropped (a lower degree).
-
-    Returns:
-      ``(...)`` bool.
-    """
-    c = np.asarray(coeffs, np.float64)
-    shape = c.shape[:-1]
-    c = c.reshape(-1, c.shape[-1])
-    scale = np.max(np.abs(c), axis=1, keepdims=True)
-    scale = np.where(scale > 0, scale, 1.0)
-    c = c / scale
-    nz = np.abs(c) > tol
-    lead = np.where(nz.any(axis=1), np.argmax(nz, axis=1), c.shape[1])
-    out = np.zeros(c.shape[0], bool)
-    for start in np.unique(lead):
-        if start >= c.shape[1]:
-            continue  # the zero polynomial: not a stable loop
-        rows = lead == start
-        out[rows] = _routh_fixed(c[rows, start:])
-    out &= np.all(np.isfinite(c), axis=1)
-    return out.reshape(shape)
 
 
 def to_w_plane(coeffs: np.ndarray) -> np.ndarray:
