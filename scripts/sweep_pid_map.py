@@ -9,7 +9,7 @@ import numpy as np
 
 import jaxctrl as jc
 from jaxctrl import tasks
-from jaxctrl.plot_sweep import stability_map
+from jaxctrl.plot import stability_map
 
 
 def main(out="runs/sweep_pid_map"):

@@ -11,7 +11,7 @@ import sys
 
 import jaxctrl as jc
 from jaxctrl import tasks
-from jaxctrl.plot_sweep import stability_map
+from jaxctrl.plot import stability_map
 
 AXES = [
     {"path": "controller.kp", "log": [1.0, 100.0]},  # no n: sampled

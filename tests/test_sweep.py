@@ -476,7 +476,7 @@ def test_divergent_points_never_reach_reductions_or_plots(tmp_path):
     summary = json.loads(text)
     assert "NaN" not in text and "Infinity" not in text
     assert summary["masked_values_of_stable_points"] == 0 and summary["best"]["value"] > 0
-    from jaxctrl.plot_sweep import stability_map
+    from jaxctrl.plot import stability_map
 
     assert stability_map(ds, path=tmp_path / "map.png").is_file()
 
@@ -581,7 +581,7 @@ def test_sampled_sweep_dataset(tmp_path):
     # s^2 + (kp - 1) s + ki: stable iff kp > 1 (ki > 0); keep clear of the line kp = 1
     away = np.abs(kp - 1.0) > 0.3
     np.testing.assert_array_equal(ds.stable.values[away], (kp > 1.0)[away])
-    from jaxctrl.plot_sweep import stability_map
+    from jaxctrl.plot import stability_map
 
     assert stability_map(ds, path=tmp_path / "samples.png").is_file()
 

@@ -74,7 +74,7 @@ def cmd_analyze(args):
         return _err(f"{task.path or task.name}: {exc}")
     result = {"task": task.name, **{k: out[k] for k in ANALYZE_KEYS}, "model": out["model"]}
     if args.plot:
-        from jaxctrl import plot_analysis as PA
+        from jaxctrl.plot import analysis as PA
 
         d = Path(args.plot)
         d.mkdir(parents=True, exist_ok=True)
@@ -322,7 +322,7 @@ def _zn_text(r):
 
 
 def cmd_portrait(args):
-    from jaxctrl import plot_analysis as PA
+    from jaxctrl.plot import analysis as PA
 
     if args.gallery:
         fn = {"spring": PA.spring_gallery, "pendulum": PA.pendulum_gallery}[args.gallery]

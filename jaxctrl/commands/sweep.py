@@ -89,7 +89,7 @@ def cmd_sweep(args) -> int:
     out = Path(args.out)
     summary = json.loads((out / "summary.json").read_text())
     if not args.no_plot:
-        from jaxctrl.plot_sweep import stability_map
+        from jaxctrl.plot import stability_map
 
         stability_map(ds, path=out / "stability_map.png", task=task)
     if args.json:
@@ -104,7 +104,7 @@ def cmd_plot(args) -> int:
 
     import xarray as xr
 
-    from jaxctrl.plot_sweep import stability_map
+    from jaxctrl.plot import stability_map
 
     store = Path(args.dir) / "sweep.zarr"
     if not store.is_dir():

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from jaxctrl.metrics import CLASSES
-from jaxctrl.plot import _plt, _save
+from jaxctrl.plot._common import _plt, _save
 
 COLORS = {
     "overdamped": "#4c72b0",

@@ -1,7 +1,8 @@
 """Figures of the linear analysis: root locus, Bode, Nyquist, phase portraits (matplotlib, Agg).
 
 Every function takes ``path``: given, the PNG is written there and the path returned; otherwise
-the figure is returned. Matplotlib is imported inside the functions.
+the figure is returned. Matplotlib is imported inside the functions; the poles, responses,
+margins, equilibria and trajectories come from :mod:`jaxctrl.analysis`.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import math
 import numpy as np
 
 from jaxctrl import analysis as A
-from jaxctrl.plot import _finish, _plt
+from jaxctrl.plot._common import _finish, _plt
 
 
 def _fmt(x):
