@@ -28,6 +28,14 @@ from jaxctrl.loop import (
     schedule,
 )
 from jaxctrl.metrics import CLASSES
+from jaxctrl.registry import (
+    ConfigError,
+    register_controller,
+    register_disturbance,
+    register_element,
+    register_plant,
+    register_reference,
+)
 from jaxctrl.sweeps import sweep
 from jaxctrl.tuning import TuneResult, tune
 
@@ -38,6 +46,7 @@ except PackageNotFoundError:  # running from a source tree without installation
 
 __all__ = [
     "CLASSES",
+    "ConfigError",
     "Controller",
     "Drift",
     "Element",
@@ -62,6 +71,11 @@ __all__ = [
     "experiment",
     "metrics",
     "plants",
+    "register_controller",
+    "register_disturbance",
+    "register_element",
+    "register_plant",
+    "register_reference",
     "rollout",
     "schedule",
     "sensors",

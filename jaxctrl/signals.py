@@ -8,9 +8,12 @@ Values are ``(n,)`` arrays; scalar fields give ``n = 1``, list fields give one c
 
 from __future__ import annotations
 
+import inspect
+
 import jax
 import jax.numpy as jnp
 
+from jaxctrl import registry as _registry
 from jaxctrl import trajectories as _traj  # waypoint trajectories (quintic, minimum jerk)
 from jaxctrl._types import RefSample, Signal
 
@@ -147,3 +150,20 @@ REFERENCES = {
     "minimum_jerk": _traj.minimum_jerk,
 }
 DISTURBANCES = {"constant": constant, "step": step, "sine": sine, "noise": noise, "ramp": ramp}
+
+
+def _noise_task(std=1.0, seed: int = 0, period=None, mean=0.0, channels=1, *, dt):
+    """``[disturbance] kind = "noise"``: a new sample every ``period`` s (default: the physics step)."""
+    return noise(std, seed, dt if period is None else period, mean, channels)
+
+
+def _schema(factory):
+    """Task-file fields of a built-in signal: its keywords, numbers (``seed`` an integer)."""
+    return {n: int if n == "seed" else float for n in inspect.signature(factory).parameters}
+
+
+for _kind, _factory in REFERENCES.items():
+    _registry.register_reference(_kind, _factory, _schema(_factory))
+for _kind, _factory in DISTURBANCES.items():
+    _registry.register_disturbance(_kind, _noise_task if _kind == "noise" else _factory, _schema(_factory))
+del _kind, _factory

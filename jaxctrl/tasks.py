@@ -10,12 +10,16 @@ Non-idealities (``docs/nonidealities.md``): ``[actuator]`` and ``[sensor]`` chai
 ``drift.FIELD`` for the rate or end value of plant field ``FIELD``), ``[schedule]`` (paths
 ``schedule.times``, ``schedule.kp``, ...) and the gradient surrogates ``sim.gradient``,
 ``sim.gradient_width``, ``sim.smooth_forward``.
+
+Kinds come from :mod:`jaxctrl.registry` (``jc.register_plant``, ``jc.register_controller``,
+``jc.register_element``, ...), the built-in ones included; a table may also name a user's
+factory as ``kind = "package.module:factory"``, imported when the task is built. A kind's other
+fields go to its factory, checked by its schema, with the task context it asks for by name.
 """
 
 from __future__ import annotations
 
 import copy
-import inspect
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -23,14 +27,15 @@ from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
+
 from jaxctrl import _surrogate as SG
 from jaxctrl import actuators as A
-from jaxctrl import controllers as C
-from jaxctrl import plants as P
+from jaxctrl import controllers, plants, signals  # noqa: F401 (importing them registers the built-in kinds)
+from jaxctrl import elements as E
+from jaxctrl import registry as R
 from jaxctrl import sensors as SE
-from jaxctrl import signals as S
 from jaxctrl._experiment import Experiment, ExperimentError
-from jaxctrl.controllers import compensation as CP
+from jaxctrl._types import Controller, Element, Plant, Signal
 from jaxctrl.loop import (
     DRIFT_SHAPES,
     INTERPOLATIONS,
@@ -42,10 +47,11 @@ from jaxctrl.loop import (
 from jaxctrl.loop import Drift as _Drift
 from jaxctrl.loop import Schedule as _Schedule
 from jaxctrl.plants._integrators import INTEGRATORS
+from jaxctrl.registry import ConfigError
 
-
-class TaskError(ValueError):
-    """A task file or override is invalid; the message names the file and key."""
+# A task file or override is invalid; the message names the file and key. The registry's
+# ConfigError itself, so that plants and controllers raise it without importing this module.
+TaskError = ConfigError
 
 
 SECTIONS = (
@@ -145,93 +151,53 @@ CHOICES = {
     ("schedule", "interpolation"): INTERPOLATIONS,
     ("drift", "shape"): DRIFT_SHAPES,
 }
-_PID_COMMON = (
-    "form",
-    "derivative_on",
-    "derivative_filter",
-    "b_weight",
-    "c_weight",
-    "u_bias",
-    "u_min",
-    "u_max",
-    "anti_windup",
-    "tracking_gain",
-    "feedforward",
-    "feedforward_gain",
-    "reset_on_step",
-    "reset_threshold",
+ELEMENTS_FIELD = (
+    "array of tables [[SECTION.elements]], each with kind = a registered element or 'package.module:factory' "
+    "and its fields; applied after the built-in chain, in order"
 )
-_PID_GAINS = ("kp", "ki", "kd", "K", "Ti", "Td")
+# What a kind's factory returns, per registry section.
+RETURNS = {"plant": Plant, "controller": Controller, "element": Element, "reference": Signal, "disturbance": Signal}
 
 
-def _predictor(lag=0.0, rate_filter=0.0, **pid_kw):
-    """kind = "predictor": the lecture's predictor around a PID (fields of both)."""
-    return CP.predictor(C.pid(**pid_kw), lag=lag, rate_filter=rate_filter)
-
-
-def _smith(model_gain=1.0, model_tau=1.0, model_delay=0.0, max_delay=None, *, period, **pid_kw):
-    """kind = "smith": a Smith predictor around a PID (fields of both)."""
-    return CP.smith(C.pid(**pid_kw), model_gain, model_tau, model_delay, period=period, max_delay=max_delay)
-
-
-CONTROLLERS = {
-    "none": (C.open_loop, ()),
-    "bang_bang": (C.bang_bang, ("u_on", "u_off", "hysteresis", "on_when")),
-    "nonlinear_p": (C.nonlinear_p, ("k", "law", "scale", "u_bias")),
-    "habituation": (C.habituation, ("kp", "kh", "u_bias")),
-    "wall_follower": (C.wall_follower, ("k1", "k2", "v0")),
-    "dubins_tracking": (C.dubins_tracking, ("kp", "kd", "k_theta", "k_omega", "m", "J")),
-}
-for _kind, _gains in C.PID_KINDS.items():
-    _std = {"p": ("K",), "pi": ("K", "Ti"), "pd": ("K", "Td"), "pid": ("K", "Ti", "Td")}[_kind]
-    CONTROLLERS[_kind] = (C.pid, _gains + _std + _PID_COMMON)
-CONTROLLERS["predictor"] = (_predictor, _PID_GAINS + _PID_COMMON + ("lag", "rate_filter"))
-CONTROLLERS["smith"] = (_smith, _PID_GAINS + _PID_COMMON + ("model_gain", "model_tau", "model_delay", "max_delay"))
-PID_LIKE = set(C.PID_KINDS) | {"predictor", "smith"}
-STRUCTURAL = {"integrator", "max_delay", "dt", "discrete", "friction", "gradient", "gradient_width"}
-
-# Kinds provided by optional modules, imported only when a task uses them ("module:function").
-# A plant plugin is called as fn(table, *, sim, dt, task_dir, where) -> Plant and a controller
-# plugin as fn(table, *, plant, sim, dt, task_dir, where) -> Controller; each validates its own
-# table (raising TaskError naming `where` and the key) and `table` includes "kind".
-PLANT_PLUGINS: dict[str, str] = {"mjx_arm": "jaxctrl.plants.mjx:from_task"}
-CONTROLLER_PLUGINS: dict[str, str] = {
-    k: "jaxctrl.controllers.model_based:from_task"
-    for k in ("joint_pid", "pd_gravity", "computed_torque", "feedforward_torque", "osc", "force")
-}
-
-
-def _plugin(spec: str):
-    import importlib
-
-    module, fn = spec.split(":")
-    return getattr(importlib.import_module(module), fn)
-
-
-def _plant_fields(kind):
-    sig = inspect.signature(P.PLANTS[kind])
-    return tuple(n for n in sig.parameters if n not in STRUCTURAL and n != "x0") + (
-        ("discrete",) if kind == "state_space" else ()
-    )
-
-
-def _signal_fields(factory):
-    return tuple(inspect.signature(factory).parameters)
+def _kind_fields(section, builtin_only=False) -> dict:
+    out = {}
+    for name, kind in R.kinds(section).items():
+        if kind.builtin or not builtin_only:
+            out[name] = tuple(kind.fields()[0])
+    return out
 
 
 def schema() -> dict:
-    """Allowed fields per section and kind (what ``docs/tasks.md`` documents)."""
+    """Allowed fields per section and kind (what ``docs/tasks.md`` documents), from the registry.
+
+    Every registered kind is listed, a user's included; ``"element"`` lists the element kinds
+    that ``[[actuator.elements]]`` and ``[[sensor.elements]]`` may name.
+    """
     return {
-        "plant": {k: _plant_fields(k) + ("max_delay",) * ("delay" in _plant_fields(k)) for k in P.PLANTS},
-        "controller": {k: f for k, (_, f) in CONTROLLERS.items()},
-        "reference": {k: _signal_fields(f) for k, f in S.REFERENCES.items()},
-        "disturbance": {k: _signal_fields(f) for k, f in S.DISTURBANCES.items()},
+        "plant": _kind_fields("plant"),
+        "controller": _kind_fields("controller"),
+        "reference": _kind_fields("reference"),
+        "disturbance": _kind_fields("disturbance"),
         "sim": dict(SIM_FIELDS),
-        "actuator": dict(ACTUATOR_FIELDS),
-        "sensor": dict(SENSOR_FIELDS),
+        "actuator": {**ACTUATOR_FIELDS, "elements": ELEMENTS_FIELD.replace("SECTION", "actuator")},
+        "sensor": {**SENSOR_FIELDS, "elements": ELEMENTS_FIELD.replace("SECTION", "sensor")},
+        "element": _kind_fields("element"),
         "drift": dict(DRIFT_FIELDS),
         "schedule": dict(SCHEDULE_FIELDS),
     }
+
+
+KINDS_BEGIN = "<!-- kinds: generated by jaxctrl.tasks.kinds_markdown() -->"
+KINDS_END = "<!-- /kinds -->"
+
+
+def kinds_markdown() -> str:
+    """The generated kinds table of ``docs/tasks.md``: every built-in kind and its fields."""
+    lines = [KINDS_BEGIN, "", "| section | kind | fields |", "|---|---|---|"]
+    for section in ("plant", "controller", "reference", "disturbance", "element"):
+        for name, fields in _kind_fields(section, builtin_only=True).items():
+            lines.append(f"| {section} | `{name}` | {', '.join(f'`{f}`' for f in fields) or '(none)'} |")
+    return "\n".join([*lines, "", KINDS_END])
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -348,19 +314,6 @@ def _check_numeric(where, key, v):
     _err(where, key, f"expected a number or a list of numbers, got {v!r}")
 
 
-def _check_fields(where, section, kind, table, allowed):
-    for key, v in table.items():
-        if key == "kind":
-            continue
-        if key not in allowed:
-            _err(
-                where,
-                f"{section}.{key}",
-                f"{section} kind {kind!r} has no field {key!r}; allowed: {', '.join(allowed)}",
-            )
-        _check_value(where, section, key, v)
-
-
 def _check_value(where, section, key, v):
     """One field's value against its type: a choice, a boolean, an integer or numbers."""
     choices = CHOICES.get((section, key))
@@ -378,85 +331,31 @@ def _check_value(where, section, key, v):
         _check_numeric(where, f"{section}.{key}", v)
 
 
-def _kind(where, section, table, registry):
+def _kind(where, section, table, registry, label=None):
+    label = label or section
     if not isinstance(table, dict):
-        _err(where, section, f"expected a table [{section}]")
+        _err(where, label, f"expected a table [{label}]")
     kind = table.get("kind")
+    expected = f"one of {sorted(registry)}" if registry else "'package.module:factory' (none registered)"
     if kind is None:
-        _err(where, f"{section}.kind", f"missing; expected one of {sorted(registry)}")
+        _err(where, f"{label}.kind", f"missing; expected {expected}")
+    if isinstance(kind, str) and ":" in kind:  # a user's factory, "package.module:factory"
+        return kind
     if kind not in registry:
-        _err(where, f"{section}.kind", f"unknown kind {kind!r}; expected one of {sorted(registry)}")
+        _err(where, f"{label}.kind", f"unknown kind {kind!r}; expected {expected}")
     return kind
 
 
-def _call(where, section, factory, kwargs):
-    try:
-        return factory(**kwargs)
-    except TaskError:
-        raise
-    except (ValueError, TypeError) as exc:
-        raise TaskError(f"{where}: [{section}]: {exc}") from exc
-
-
-def _builtin_plant(where, pkind, ptab, sim, dt, gradient="exact", gradient_width=0.1):
-    pfields = _plant_fields(pkind) + (("max_delay",) if "delay" in _plant_fields(pkind) else ())
-    _check_fields(where, "plant", pkind, ptab, pfields)
-    kwargs = {k: v for k, v in ptab.items() if k != "kind"}
-    factory = P.PLANTS[pkind]
-    fparams = inspect.signature(factory).parameters
-    if "integrator" in sim:
-        kwargs["integrator"] = sim["integrator"]
-    if "dt" in fparams:
-        kwargs["dt"] = dt
-    if "gradient" in fparams:
-        kwargs["gradient"] = gradient
-        kwargs["gradient_width"] = gradient_width
-    plant = _call(where, "plant", factory, kwargs)
-    return plant
-
-
-def _builtin_controller(where, ckind, ctab, pkind, plant, ctx=None):
-    ctx = ctx or {}
-    cfactory, cfields = CONTROLLERS[ckind]
-    _check_fields(where, "controller", ckind, ctab, cfields)
-    ckw = {k: v for k, v in ctab.items() if k != "kind"}
-    if ckind in PID_LIKE:
-        form = ckw.get("form", "parallel")
-        std, par = {"K", "Ti", "Td"} & set(ckw), {"kp", "ki", "kd"} & set(ckw)
-        if form == "standard" and par:
-            _err(where, f"controller.{sorted(par)[0]}", "form = 'standard' takes K, Ti, Td (not kp, ki, kd)")
-        if form == "parallel" and std:
-            _err(where, f"controller.{sorted(std)[0]}", "K, Ti, Td need form = 'standard'")
-        ckw["kind"] = ckind if ckind in C.PID_KINDS else "pid"
-        ckw["gradient"] = ctx.get("gradient", "exact")
-        ckw["gradient_width"] = ctx.get("gradient_width", 0.1)
-        ckw["bumpless"] = ctx.get("bumpless", False)
-        sat = ctx.get("saturation")
-        if ckw.get("anti_windup", "none") != "none" and sat is not None:
-            # Anti-windup needs to know the limits: default them to the actuator's range.
-            lo, hi = np.asarray(sat, float)
-            ckw.setdefault("u_min", lo.tolist())
-            ckw.setdefault("u_max", hi.tolist())
-    if ckind == "bang_bang":
-        ckw["gradient"] = ctx.get("gradient", "exact")
-        ckw["gradient_width"] = ctx.get("gradient_width", 0.1)
-    if ckind == "predictor" and "lag" not in ckw:
-        ckw["lag"] = ctx.get("dead_time", 0.0)
-    if ckind == "smith":
-        ckw["period"] = ctx["period"]
-        if "model_delay" not in ckw:
-            ckw["model_delay"] = ctx.get("dead_time", 0.0)
-        for key, pkey in (("model_gain", "gain"), ("model_tau", "tau")):
-            if key not in ckw:
-                if pkind != "fopdt":
-                    msg = f"missing; the Smith predictor's model needs it (plant {pkind!r} is not fopdt)"
-                    _err(where, f"controller.{key}", msg)
-                ckw[key] = float(np.asarray(plant.params[pkey]))
-    if ckind == "wall_follower" and "v0" not in ckw and pkind == "unicycle":
-        ckw["v0"] = float(np.asarray(plant.params["v0"]))
-    controller = _call(where, "controller", cfactory, ckw)
-
-    return controller
+def _make(where, section, table, context, label=None):
+    """Build the registered (or ``"module:factory"``) kind that ``table`` names, in ``section``."""
+    label = label or ("element" if section == "element" else section)
+    kind = R.lookup(section, _kind(where, section, table, R.kinds(section), label))
+    obj = kind.build(table, context, where=where, label=label)
+    want = RETURNS[section]
+    if not isinstance(obj, want):
+        msg = f"{kind.name!r} returned a {type(obj).__name__}, expected a jaxctrl {want.__name__}"
+        _err(where, f"{label}.kind", msg)
+    return obj
 
 
 def _gradient(where, sim):
@@ -508,7 +407,31 @@ def _delays(where, section, tab):
         _err(where, f"{section}.delay", f"expected one number (s), got {d!r}")
 
 
-def _actuator_from(where, tab, dt, mode, width):
+def _split_elements(where, section, tab):
+    """``(tab without elements, [element tables])`` of an ``[actuator]`` / ``[sensor]`` table."""
+    if not isinstance(tab, dict) or "elements" not in tab:
+        return tab, []
+    tab = dict(tab)
+    items = tab.pop("elements")
+    if not isinstance(items, list) or not all(isinstance(t, dict) for t in items):
+        _err(where, f"{section}.elements", f"expected an array of tables [[{section}.elements]], each with a kind")
+    return tab, items
+
+
+def _with_elements(where, section, chain, items, context):
+    """The built-in chain followed by the user elements of ``[[SECTION.elements]]``."""
+    if not items:
+        return chain
+    parts = [] if chain.kind == "identity" else [chain]
+    parts += [_make(where, "element", t, context, f"{section}.elements[{i}]") for i, t in enumerate(items)]
+    try:
+        return E.series(*parts, kind=section)
+    except ValueError as exc:
+        raise TaskError(f"{where}: [{section}]: {exc}") from exc
+
+
+def _actuator_from(where, tab, dt, mode, width, context=None):
+    tab, items = _split_elements(where, "actuator", tab)
     kw = _table(where, "actuator", tab, ACTUATOR_FIELDS)
     _delays(where, "actuator", kw)
     if "saturation" in kw:
@@ -533,12 +456,14 @@ def _actuator_from(where, tab, dt, mode, width):
         if key in kw and "stall_torque" not in kw:
             _err(where, f"actuator.{key}", "needs actuator.stall_torque and actuator.no_load_speed")
     try:
-        return A.actuator(dt=dt, gradient=mode, gradient_width=width, **kw)
+        chain = A.actuator(dt=dt, gradient=mode, gradient_width=width, **kw)
     except (ValueError, TypeError) as exc:
         raise TaskError(f"{where}: [actuator]: {exc}") from exc
+    return _with_elements(where, "actuator", chain, items, context or {})
 
 
-def _sensor_from(where, tab, h, mode, width):
+def _sensor_from(where, tab, h, mode, width, context=None):
+    tab, items = _split_elements(where, "sensor", tab)
     kw = _table(where, "sensor", tab, SENSOR_FIELDS)
     _delays(where, "sensor", kw)
     for key in ("noise_std", "lowpass", "quantization", "sample_period"):
@@ -547,9 +472,10 @@ def _sensor_from(where, tab, h, mode, width):
     if "seed" in kw and "noise_std" not in kw:
         _err(where, "sensor.seed", "needs sensor.noise_std")
     try:
-        return SE.sensor(dt=h, gradient=mode, gradient_width=width, **kw)
+        chain = SE.sensor(dt=h, gradient=mode, gradient_width=width, **kw)
     except (ValueError, TypeError) as exc:
         raise TaskError(f"{where}: [sensor]: {exc}") from exc
+    return _with_elements(where, "sensor", chain, items, context or {})
 
 
 def _drifts_from(where, spec, plant):
@@ -668,14 +594,21 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
     h = n_sub * dt
     mode, width = _gradient(where, sim)
 
-    # Plant.
+    # Plant. The context a kind's factory may ask for by name (jaxctrl.registry.CONTEXT).
     ptab = config["plant"]
     task_dir = path.parent if path is not None else Path.cwd()
-    pkind = _kind(where, "plant", ptab, {**P.PLANTS, **PLANT_PLUGINS})
-    if pkind in PLANT_PLUGINS:
-        plant = _plugin(PLANT_PLUGINS[pkind])(ptab, sim=sim, dt=dt, task_dir=task_dir, where=where)
-    else:
-        plant = _builtin_plant(where, pkind, ptab, sim, dt, mode, width)
+    context = {
+        "dt": dt,
+        "control_period": h,
+        "sim": sim,
+        "gradient": mode,
+        "gradient_width": width,
+        "task_dir": task_dir,
+        "where": where,
+        **({"integrator": sim["integrator"]} if "integrator" in sim else {}),
+    }
+    plant = _make(where, "plant", ptab, context)
+    pkind = ptab["kind"]
     if "x0" in sim:
         x0 = np.atleast_1d(np.asarray(sim["x0"], float))
         want = np.shape(plant.params["x0"])
@@ -689,43 +622,28 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
 
     # Actuator, sensor, drift, schedule.
     act_tab, sens_tab = config.get("actuator"), config.get("sensor")
-    actuator = None if act_tab is None else _actuator_from(where, act_tab, dt, mode, width)
-    sensor = None if sens_tab is None else _sensor_from(where, sens_tab, h, mode, width)
+    context["plant"] = plant
+    actuator = None if act_tab is None else _actuator_from(where, act_tab, dt, mode, width, context)
+    sensor = None if sens_tab is None else _sensor_from(where, sens_tab, h, mode, width, {**context, "dt": h})
     drifts = () if config.get("drift") is None else _drifts_from(where, config["drift"], plant)
     sched, bumpless = (None, False) if config.get("schedule") is None else _schedule_table(where, config["schedule"])
-    ctx = {
-        "gradient": mode,
-        "gradient_width": width,
+    ctrl_context = {
+        **context,
         "bumpless": bumpless,
         "saturation": act_tab.get("saturation") if isinstance(act_tab, dict) else None,
         "dead_time": _dead_time(plant, act_tab, sens_tab),
-        "period": h,
     }
 
     # Controller.
     ctab = config["controller"]
-    ckind = _kind(where, "controller", ctab, {**CONTROLLERS, **CONTROLLER_PLUGINS})
-    if ckind in CONTROLLER_PLUGINS:
-        controller = _plugin(CONTROLLER_PLUGINS[ckind])(
-            ctab, plant=plant, sim=sim, dt=dt, task_dir=task_dir, where=where
-        )
-    else:
-        controller = _builtin_controller(where, ckind, ctab, pkind, plant, ctx)
+    controller = _make(where, "controller", ctab, ctrl_context)
+    ckind = ctab["kind"]
 
     # Signals.
-    def signal(section, registry, default=None):
-        tab = config.get(section)
-        if tab is None:
-            return default
-        kind = _kind(where, section, tab, registry)
-        _check_fields(where, section, kind, tab, _signal_fields(registry[kind]))
-        kw = {k: v for k, v in tab.items() if k != "kind"}
-        if kind == "noise":
-            kw.setdefault("period", dt)
-        return _call(where, section, registry[kind], kw)
-
-    reference = signal("reference", S.REFERENCES)
-    disturbance = signal("disturbance", S.DISTURBANCES)
+    sig_context = {k: v for k, v in context.items() if k != "plant"}
+    reference = _make(where, "reference", config["reference"], sig_context)
+    dtab = config.get("disturbance")
+    disturbance = None if dtab is None else _make(where, "disturbance", dtab, sig_context)
     if sched is not None:
         for key in sched.values:
             if key not in controller.params:

@@ -1,7 +1,14 @@
-"""Controllers: the PID family, simple non-linear laws, delay compensation and vehicle tracking."""
+"""Controllers: the PID family, simple non-linear laws, delay compensation and vehicle tracking.
 
+Importing this package registers every built-in controller kind (:mod:`jaxctrl.registry`);
+the arm controllers of :mod:`jaxctrl.controllers.model_based` are lazy entries, imported when a
+task uses them.
+"""
+
+from jaxctrl import registry as _registry
+from jaxctrl.controllers import _kinds
 from jaxctrl.controllers.compensation import predictor, smith
-from jaxctrl.controllers.pid import PID_KINDS, PIDState, gains, pid
+from jaxctrl.controllers.pid import PID_KINDS, STANDARD_FIELDS, PIDState, gains, pid
 from jaxctrl.controllers.simple import bang_bang, habituation, nonlinear_p, open_loop, wall_follower
 from jaxctrl.controllers.vehicle import DubinsTrackingState, dubins_tracking
 
@@ -19,6 +26,31 @@ def pi(kp=1.0, ki=0.0, **kw):
 def pd(kp=1.0, kd=0.0, **kw):
     """Proportional-derivative control."""
     return pid(kp=kp, kd=kd, kind="pd", **kw)
+
+
+# Task-file kinds, in the order `jaxctrl.tasks.schema()` lists them.
+_registry.register_controller("none", open_loop, {})
+_registry.register_controller("bang_bang", bang_bang, _kinds.schema(("u_on", "u_off", "hysteresis", "on_when")))
+_registry.register_controller("nonlinear_p", nonlinear_p, _kinds.schema(("k", "law", "scale", "u_bias")))
+_registry.register_controller("habituation", habituation, _kinds.schema(("kp", "kh", "u_bias")))
+_registry.register_controller("wall_follower", _kinds.wall_follower_task, _kinds.schema(("k1", "k2", "v0")))
+_registry.register_controller(
+    "dubins_tracking", dubins_tracking, _kinds.schema(("kp", "kd", "k_theta", "k_omega", "m", "J"))
+)
+for _kind, _gains in PID_KINDS.items():
+    _fields = _gains + STANDARD_FIELDS[_kind] + _kinds.PID_COMMON
+    _registry.register_controller(_kind, _kinds.pid_kind(_kind), _kinds.schema(_fields))
+_registry.register_controller(
+    "predictor", _kinds.predictor_task, _kinds.schema(_kinds.PID_GAINS + _kinds.PID_COMMON + ("lag", "rate_filter"))
+)
+_registry.register_controller(
+    "smith",
+    _kinds.smith_task,
+    _kinds.schema(_kinds.PID_GAINS + _kinds.PID_COMMON + ("model_gain", "model_tau", "model_delay", "max_delay")),
+)
+for _kind in ("joint_pid", "pd_gravity", "computed_torque", "feedforward_torque", "osc", "force"):
+    _registry.register_controller(_kind, f"jaxctrl.controllers.model_based:{_kind}_task")
+del _kind, _gains, _fields
 
 
 __all__ = [

@@ -45,6 +45,7 @@ import numpy as np
 
 from jaxctrl._types import Controller, Plant
 from jaxctrl.plants.mjx import Arm, arm_of
+from jaxctrl.registry import ConfigError
 
 ANTI_WINDUP = ("none", "clamp", "back_calculation")
 DERIVATIVE_ON = ("error", "measurement")
@@ -516,40 +517,32 @@ def fields(kind: str) -> tuple[str, ...]:
     return tuple(n for n in inspect.signature(FACTORIES[kind]).parameters if n != "plant")
 
 
-def from_task(table, *, plant, sim, dt, task_dir, where) -> Controller:
-    """Task-file plugin for the arm controllers (``[controller] kind = "computed_torque"`` ...)."""
-    from jaxctrl.tasks import TaskError  # the task layer's error type (lazy: tasks imports controllers)
+def _task_kind(kind: str):
+    """The task-file factory of ``[controller] kind = KIND`` (registered lazily by
+    :mod:`jaxctrl.controllers`): the arm controller's keywords are the fields
+    (``schema``), the plant comes from the task and must be an ``mjx_arm``."""
+    factory = FACTORIES[kind]
 
-    kind = table["kind"]
-    allowed = fields(kind)
-    if plant.kind != "mjx_arm":
-        raise TaskError(f"{where}: controller.kind: {kind!r} needs an mjx_arm plant, got plant kind {plant.kind!r}")
-    kw = {}
-    for key, v in table.items():
-        if key == "kind":
-            continue
-        if key not in allowed:
-            raise TaskError(
-                f"{where}: controller.{key}: controller kind {kind!r} has no field {key!r}; "
-                f"allowed: {', '.join(allowed)}"
-            )
-        if key in STRINGS:
-            choices = STRINGS[key]
-            if not isinstance(v, str) or (choices is not None and v not in choices):
-                want = f"one of {choices}" if choices else "a string"
-                raise TaskError(f"{where}: controller.{key}: expected {want}, got {v!r}")
-        elif not _numeric(v):
-            raise TaskError(f"{where}: controller.{key}: expected a number or a list of numbers, got {v!r}")
-        kw[key] = v
-    try:
-        return FACTORIES[kind](plant, **kw)
-    except ValueError as exc:
-        raise TaskError(f"{where}: [controller]: {exc}") from exc
+    def from_task(*, plant, where, **kw) -> Controller:
+        if plant.kind != "mjx_arm":
+            msg = f"{kind!r} needs an mjx_arm plant, got plant kind {plant.kind!r}"
+            raise ConfigError(f"{where}: controller.kind: {msg}")
+        try:
+            return factory(plant, **kw)
+        except ValueError as exc:
+            raise ConfigError(f"{where}: [controller]: {exc}") from exc
+
+    from_task.__name__ = from_task.__qualname__ = f"{kind}_task"
+    from_task.schema = {key: (STRINGS[key] or str) if key in STRINGS else float for key in fields(kind)}
+    return from_task
 
 
-def _numeric(v):
-    num = lambda x: isinstance(x, int | float) and not isinstance(x, bool)  # noqa: E731
-    return num(v) or (isinstance(v, list) and all(num(x) for x in v))
+joint_pid_task = _task_kind("joint_pid")
+pd_gravity_task = _task_kind("pd_gravity")
+computed_torque_task = _task_kind("computed_torque")
+feedforward_torque_task = _task_kind("feedforward_torque")
+osc_task = _task_kind("osc")
+force_task = _task_kind("force")
 
 
 __all__ = [

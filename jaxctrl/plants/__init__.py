@@ -1,5 +1,12 @@
-"""Plants: analytic ODEs, vehicles and LTI systems (MJX arms live in their own module)."""
+"""Plants: analytic ODEs, vehicles and LTI systems (MJX arms live in their own module).
 
+Importing this package registers every built-in plant kind (:mod:`jaxctrl.registry`); the
+``mjx_arm`` kind is a lazy entry, so MuJoCo is imported only when a task uses it.
+"""
+
+import inspect
+
+from jaxctrl import registry as _registry
 from jaxctrl.plants.analytic import (
     cart_slope,
     double_integrator,
@@ -28,6 +35,22 @@ PLANTS = {
     "state_space": state_space,
     "fopdt": fopdt,
 }
+# Set from [sim] or by the task (x0, integrator, dt, gradient), or an API-only switch (friction):
+# not [plant] fields. discrete and max_delay are fields, listed last.
+_NOT_FIELDS = {"x0", "integrator", "dt", "friction", "gradient", "gradient_width", "discrete", "max_delay"}
+
+
+def _schema(factory):
+    """The task-file fields of a built-in plant factory: its numeric keywords, ``discrete`` a bool."""
+    params = inspect.signature(factory).parameters
+    names = [n for n in params if n not in _NOT_FIELDS] + [n for n in ("discrete", "max_delay") if n in params]
+    return {n: bool if n == "discrete" else float for n in names}
+
+
+for _kind, _factory in PLANTS.items():
+    _registry.register_plant(_kind, _factory, _schema(_factory))
+_registry.register_plant("mjx_arm", "jaxctrl.plants.mjx:from_task")
+del _kind, _factory
 
 __all__ = [
     "PLANTS",

@@ -47,6 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxctrl._types import Plant
+from jaxctrl.registry import ConfigError
 
 MODELS = {
     "arm1": "arm1.xml",
@@ -557,20 +558,18 @@ def arm_of(plant: Plant) -> Arm:
 TASK_FIELDS = ("kind", "model", "outputs", "site", *PHYSICAL)
 
 
-def from_task(table, *, sim, dt, task_dir, where) -> Plant:
-    """The ``mjx_arm`` task-file plugin: ``[plant] kind = "mjx_arm"``."""
-    from jaxctrl.tasks import TaskError  # the task layer's error type (lazy: tasks imports plants)
+def from_task(*, sim, dt, task_dir, where, **table) -> Plant:
+    """The ``mjx_arm`` task-file kind: ``[plant] kind = "mjx_arm"`` (fields: :data:`TASK_FIELDS`).
+
+    Registered lazily (``"jaxctrl.plants.mjx:from_task"``); the registry has checked the field
+    names and the physical values against :attr:`from_task.schema` before the call.
+    """
 
     def err(key, msg):
-        raise TaskError(f"{where}: plant.{key}: {msg}")
+        raise ConfigError(f"{where}: plant.{key}: {msg}")
 
-    for key, v in table.items():
-        if key not in TASK_FIELDS:
-            err(key, f"plant kind 'mjx_arm' has no field {key!r}; allowed: {', '.join(TASK_FIELDS[1:])}")
-        if key in PHYSICAL and not _numeric(v):
-            err(key, f"expected a number or a list of numbers, got {v!r}")
     if "integrator" in sim:
-        raise TaskError(
+        raise ConfigError(
             f"{where}: sim.integrator: mjx_arm plants use the model's integrator "
             "(<option integrator> in the MJCF); remove sim.integrator"
         )
@@ -595,9 +594,12 @@ def from_task(table, *, sim, dt, task_dir, where) -> Plant:
         arm.substeps(dt)
         return arm.plant(**phys)
     except ValueError as exc:
-        raise TaskError(f"{where}: [plant]: {exc}") from exc
+        raise ConfigError(f"{where}: [plant]: {exc}") from exc
 
 
-def _numeric(v):
-    num = lambda x: isinstance(x, int | float) and not isinstance(x, bool)  # noqa: E731
-    return num(v) or (isinstance(v, list) and all(num(x) for x in v))
+from_task.schema = {
+    "model": (object, f"a built-in model {sorted(MODELS)} or an MJCF path (relative to the task file)"),
+    "outputs": (object, "list of output names (default ['qpos', 'qvel'])"),
+    "site": (object, "end-effector site name (default 'ee')"),
+    **{k: (float, "physical parameter (module docstring)") for k in PHYSICAL},
+}
