@@ -694,7 +694,7 @@ def test_two_processes_write_one_store(tmp_path):
 
 @pytest.mark.slow
 def test_bench_quick_runs_and_agrees(tmp_path):
-    from jaxctrl.commands.bench import run
+    from jaxctrl.bench.sweep import run
 
     res = run(batch=256, steps=1000, repeat=1)
     assert res["ise_check"]["max_rel_diff_ise"] < 1e-4
@@ -897,10 +897,10 @@ def test_one_chunk_result_is_adopted_writable_and_equal(tmp_path):
 
 def test_sweep_guard_per_block_only_for_long_blocks():
     from jaxctrl import tasks
-    from jaxctrl.commands.bench import _task
+    from jaxctrl.bench import bench_task
     from jaxctrl.sweeps._run import sweep_guard
 
-    assert sweep_guard(_task(1000, 1e-3), 16) == "sample"  # 63-step blocks
+    assert sweep_guard(bench_task(1000, 1e-3), 16) == "sample"  # 63-step blocks
     assert sweep_guard(tasks.load("sweep_pid_mass_damper"), 256) == "step"  # 8-step blocks
-    assert sweep_guard(_task(1000, 1e-3), 32) == "sample"  # 32-step blocks
-    assert sweep_guard(_task(1000, 1e-3), 64) == "step"  # 16-step blocks
+    assert sweep_guard(bench_task(1000, 1e-3), 32) == "sample"  # 32-step blocks
+    assert sweep_guard(bench_task(1000, 1e-3), 64) == "step"  # 16-step blocks

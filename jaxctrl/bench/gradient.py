@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import time
 
+from jaxctrl.bench._task import bench_task
+
 
 def _best(fn, repeat):
     import jax
@@ -62,11 +64,10 @@ def gradient(batch=65536, steps=1000, dt=1e-3, repeat=3):
     import jax
     import jax.numpy as jnp
 
-    from jaxctrl.commands.bench import _task
     from jaxctrl.tuning import rollout_loss
     from jaxctrl.tuning.loss import set_path
 
-    task = _task(steps, dt)
+    task = bench_task(steps, dt)
     loss = rollout_loss(task.system, task.reference, task.steps, task.dt, terms={"ise": 1.0}, params=task.params)
     base = task.params
 
@@ -127,10 +128,9 @@ def tuning_run(starts=1000, iterations=200, steps=1000, dt=1e-3):
     import jax
 
     from jaxctrl import tune
-    from jaxctrl.commands.bench import _task
     from jaxctrl.tuning import rollout_loss
 
-    task = _task(steps, dt)
+    task = bench_task(steps, dt)
     loss = rollout_loss(task.system, task.reference, task.steps, task.dt, terms={"ise": 1.0}, params=task.params)
     paths = ["controller.kp", "controller.ki", "controller.kd"]
     t0 = time.perf_counter()
@@ -200,6 +200,7 @@ def arm_gradient(batch=1024, task_name="tune_arm7_payload", repeat=2):
 
 
 def table(res: dict) -> str:
+    """The gradient, tuning-run and arm rows of a ``jaxctrl bench`` result as plain text."""
     lines = []
     g = res.get("gradient")
     if g:

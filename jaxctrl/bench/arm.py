@@ -18,8 +18,11 @@ The ISEs of the two sides are compared as a check that they simulate the same lo
 
 from __future__ import annotations
 
+import os
 import time
 
+DESCRIPTION = "Arm rollout throughput: jaxctrl's mjx_arm loop vs a bare lax.scan(mjx.step), same PD law."
+NO_FUSION = "--xla_disable_hlo_passes=fusion"  # --xla-no-fusion (before the first JAX computation)
 DEFAULT = {"models": ("arm2", "panda"), "batch": 32768, "steps": 1000}
 QUICK = {"models": ("arm2",), "batch": 32, "steps": 100}
 GAINS = {  # joint PD gains (N m/rad, N m s/rad) and set-point offsets from the start pose (rad)
@@ -164,3 +167,53 @@ def format_table(out: dict) -> str:
             f"{r['ratio']:>7.2f}  {p['compile_s']:>7.1f} / {b['compile_s']:<6.1f}  {r['ise_max_rel_diff']:.1e}"
         )
     return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """``python scripts/bench_arm.py [--quick] [--models ...] [--batch N] ... [--json FILE]``."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(description=DESCRIPTION)
+    ap.add_argument("--quick", action="store_true", help="small CPU-sized run")
+    ap.add_argument("--models", nargs="+", help="built-in arm models (default: arm2 panda)")
+    ap.add_argument("--batch", type=int, help="gain sets per vmapped rollout")
+    ap.add_argument("--steps", type=int, help="physics steps per rollout")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs after compilation (best is kept)")
+    ap.add_argument("--unroll", type=int, default=1, help="lax.scan unroll on both sides")
+    ap.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    ap.add_argument(
+        "--xla-no-fusion",
+        action="store_true",
+        help="CPU only: disable XLA fusion (XLA CPU's fusion recomputes deep kinematic chains; see docs/arms.md)",
+    )
+    args = ap.parse_args(argv)
+    if args.xla_no_fusion and NO_FUSION not in os.environ.get("XLA_FLAGS", ""):
+        # XLA reads its flags when JAX starts its backends (the first computation, not the import).
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + NO_FUSION).strip()
+
+    def progress(r):
+        print(
+            f"  {r['model']}: project {r['project']['steps_per_s']:.3e} st/s, bare {r['bare']['steps_per_s']:.3e} st/s",
+            flush=True,
+        )
+
+    out = run(
+        args.quick,
+        models=args.models,
+        batch=args.batch,
+        steps=args.steps,
+        repeats=args.repeats,
+        unroll=args.unroll,
+        progress=progress,
+    )
+    print(format_table(out))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
