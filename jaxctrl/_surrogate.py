@@ -36,13 +36,6 @@ def check(mode: str, where: str = "gradient") -> str:
     return mode
 
 
-def check_width(width: float, where: str = "gradient_width") -> float:
-    width = float(width)
-    if not width > 0 or not jnp.isfinite(width):
-        raise ValueError(f"{where}: expected a positive relative width, got {width!r}")
-    return width
-
-
 def surrogate(exact, smooth, straight, mode: str):
     """``f(*args)`` with the values of ``exact`` and the tangents picked by ``mode``.
 

@@ -17,8 +17,8 @@ def use_cpu_cores(n: int | None = None) -> int | None:
     """Expose ``n`` (default: every available core) CPU cores as that many JAX CPU devices.
 
     JAX gives the CPU one device, and one XLA program runs its loop on one core; a sweep shards
-    its batch over the local devices, so ``n`` devices run ``n`` shards at once (the
-    1,000,000-point ``sweep_pid_mass_damper`` sweep: 1.75x on 2 cores). The data are those of one
+    its batch over the local devices, so ``n`` devices run ``n`` shards at once (measured: see
+    benchmarks/NOTES.md, Sweep design decisions, CPU cores). The data are those of one
     device to float rounding (bit for bit at the same batch per device). Must run before JAX's
     first computation, like
     ``jax.config.update("jax_num_cpu_devices", n)``, which it calls.

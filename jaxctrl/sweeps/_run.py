@@ -24,8 +24,8 @@ DEFAULT_METRIC_SAMPLES = 128
 DAMPING_CAP = 100.0
 TIME_METRICS = ("rise_time", "settling_time", "peak_time")
 # Most points per device in one chunk. On CPU a vmapped rollout runs fastest while its state
-# stays in cache (measured: 4.1e7 point-steps/s at 8k-32k points, 3.0e7 at 262k points on a
-# 2-core x86 host); accelerators want the largest batch that fits.
+# stays in cache (measured: see benchmarks/NOTES.md, Sweep design decisions, chunk size);
+# accelerators want the largest batch that fits.
 MAX_CHUNK_PER_DEVICE = {"cpu": 2**15}
 MAX_CHUNK_PER_DEVICE_ACCEL = 2**22
 COMPILED_CACHE_SIZE = 8
@@ -58,17 +58,18 @@ class _ProgramCache:
 # values are arguments: a second sweep compiles nothing).
 _COMPILED = _ProgramCache()
 # What those functions return (names, shapes, dtypes of one point): finding it traces the whole
-# rollout (60 ms of a 4096-point sweep call on the 2-core CPU, three times its run).
+# rollout, which costs more than a small sweep's run (measured: see benchmarks/NOTES.md, Sweep
+# design decisions, result shapes).
 _SHAPES = _ProgramCache()
 # Results of one chunk per device, at most (bytes): writing them to the host or the store then
 # overlaps computing the next chunk instead of following the last one (every metric of 4M
 # points is ~280 MB: five chunks; stable, classification and ISE: 24 MB, one chunk).
 CHUNK_OUTPUT_BYTES = 64 * 2**20
 # On accelerators a sweep into a store of at least twice this many points per device runs in
-# two chunks or more, so writing one chunk overlaps computing the next (4M points of the PID
-# benchmark on an H100, copied to memory: 16.5-16.8 ms in two chunks against 16.9-18.4 ms in
-# one; four no better than two, eight slower: launching a chunk costs the host ~2.7 ms). An
-# in-memory sweep keeps one chunk, whose host arrays become the result without a copy.
+# two chunks or more, so writing one chunk overlaps computing the next; more chunks do not pay,
+# since launching one costs the host time (measured: see benchmarks/NOTES.md, Sweep design
+# decisions, two chunks). An in-memory sweep keeps one chunk, whose host arrays become the
+# result without a copy.
 MIN_SPLIT_PER_DEVICE_ACCEL = 2**20
 
 
@@ -151,12 +152,8 @@ def sweep_guard(task, metric_samples: int) -> str:
     once per sample block (:func:`jaxctrl.rollout`'s ``guard="sample"``) gives the same numbers
     for every other point and drops the per-step check. Undoing a block keeps its start state
     alive and selects over it at the block's end, which only blocks of
-    :data:`SAMPLE_GUARD_MIN_BLOCK` steps or more pay back. Measured, PID benchmark: 2-core x86
-    CPU, 32k points: 63-step blocks 14 % faster with three metrics, equal with every metric;
-    8-step blocks 20 % slower with every metric (3-12 % since the first unrolled group is
-    written out ahead of each block's loop, while three metrics run 10-20 % faster: still no
-    gain with every metric). One H100, 4M points, unroll 16: 63-step blocks 2 % faster; 7-step
-    blocks 2 % (three metrics) and 5 % (every metric) slower.
+    :data:`SAMPLE_GUARD_MIN_BLOCK` steps or more pay back, on CPUs and GPUs alike (measured:
+    see benchmarks/NOTES.md, Sweep design decisions, sample guard).
     """
     n_sub = control_every(task.dt, task.control_period)
     block = MetricConfig.for_rollout(task.steps, task.dt, metric_samples, n_sub).decimation
@@ -232,7 +229,8 @@ class ChunkRunner:
         self.mesh = Mesh(np.array(self.devices), ("batch",))
         self.replicated = NamedSharding(self.mesh, P())
         # Results straight into page-locked host memory: the copy back is a DMA at full link
-        # speed issued by the program itself (a pageable copy ran near 3-5 GB/s on an H100 host).
+        # speed issued by the program itself, several times a pageable copy's (measured: see
+        # benchmarks/NOTES.md, Sweep design decisions, pinned host memory).
         self.host_outputs = _pinned_host_ok(self.devices) if host_outputs is None else bool(host_outputs)
         point = self._point = _point_function(task, spec, metric_samples, unroll)
         shape, n_grid, n_points = spec.shape, len(spec.grid_axes), spec.n_points
@@ -241,9 +239,9 @@ class ChunkRunner:
         self._per = None
 
         # Parameters the sweep does not vary are compile-time constants when small (XLA folds
-        # them: a filter time of 0, infinite output limits, unit weights cost nothing; 1.6x for
-        # the PID benchmark's chunk on a CPU); large leaves (MJX model arrays, tables) stay
-        # arguments.
+        # them: a filter time of 0, infinite output limits, unit weights cost nothing; measured:
+        # see benchmarks/NOTES.md, Sweep design decisions, constants); large leaves (MJX model
+        # arrays, tables) stay arguments.
         leaves, treedef = jax.tree.flatten(task.params)
         small = [int(np.size(v)) <= CONSTANT_LEAF_SIZE for v in leaves]
         consts = [np.asarray(v) if sm else None for v, sm in zip(leaves, small, strict=True)]
@@ -388,17 +386,18 @@ class ChunkRunner:
         return per_point, m.argument_size_in_bytes
 
     def __call__(self, start: int):
-        # From a NumPy scalar: `jnp.asarray` would run a conversion program first (0.5-2 ms of
-        # host time before the chunk starts, on a GPU host).
+        # From a NumPy scalar: `jnp.asarray` would run a conversion program first, host time
+        # before the chunk starts (measured: see benchmarks/NOTES.md, Sweep design decisions,
+        # chunk start).
         s = jax.device_put(np.int32(start), self.replicated)
         return self.compiled(s, *self.args)
 
 
 def default_unroll(task, devices) -> int:
     """The ``lax.scan`` unroll of a sweep that sets none: 16 for analytic and LTI loops on
-    accelerators (one kernel per 16 steps: 3-8x the throughput of unroll 1, see docs/sweep.md),
-    1 on CPUs (XLA's CPU fusion recomputes an unrolled block) and for MJX plants (no gain
-    measured, a longer compile)."""
+    accelerators (one kernel per 16 steps, several times the throughput of unroll 1), 1 on CPUs
+    (XLA's CPU fusion recomputes an unrolled block) and for MJX plants (no gain, a longer
+    compile). Measured: see benchmarks/NOTES.md, Sweep design decisions, unroll."""
     if devices[0].platform == "cpu" or task.system.plant.costly_observe:
         return 1
     return 16

@@ -93,9 +93,9 @@ _POOL = None
 def copy_into(dst: np.ndarray, src: np.ndarray) -> None:
     """``dst[...] = src``, split along the first long axis over a few threads when large.
 
-    One thread copies a few GB/s (4.8-6.5 GB/s measured on a GPU host: 3.7-5.0 ms for the 24 MB
-    of 4M points' stable, classification and ISE), which a chunk's results then wait for; numpy
-    releases the GIL while it copies, so the slices run in parallel.
+    One thread copies a few GB/s, which a chunk's results then wait for (measured: see
+    benchmarks/NOTES.md, Sweep design decisions, host copies); numpy releases the GIL while it
+    copies, so the slices run in parallel.
     """
     global _POOL
     workers = min(8, (os.cpu_count() or 1) // 2, dst.nbytes // PARALLEL_COPY_BYTES)
@@ -128,8 +128,8 @@ class _HostBuffer:
 
 def _writable(a: np.ndarray) -> np.ndarray:
     """``a`` itself when writable, else a writable view of its buffer (no copy): the zero-copy
-    host view of a result that JAX marks read-only. 24 MB of results copied into fresh arrays
-    took 2.7 ms of a 17 ms sweep on an H100 host."""
+    host view of a result that JAX marks read-only. A copy into fresh arrays was a sixth of a
+    GPU sweep's time (measured: see benchmarks/NOTES.md, Sweep design decisions, host copies)."""
     return a if a.flags.writeable else np.asarray(_HostBuffer(a))
 
 
