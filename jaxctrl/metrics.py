@@ -192,9 +192,11 @@ def update_state(cfg: MetricConfig, s: MetricState, k, y, r, u, diverged) -> Met
     )
 
 
-# Sample records of at most this many samples are read as rows (see _Rows). The rows' graph
-# grows with the samples and XLA's CPU compile with it: a 1024-point rollout compiled in 2.8 s
-# with 15 rows (1.9 s stacked) and 9.7 s with 31 (2.0 s stacked) on the 2-core CPU.
+# The finalize reads the decimated record either as one stacked array (:class:`_Stack`) or, up
+# to this many samples, as rows (:class:`_Rows`). Both forms give the same numbers (to the
+# rounding of a sum's order); the rows are faster to run and slower to compile, and their
+# compile time grows with the samples, so longer records stay stacked. Benchmarks in
+# docs/sweep.md.
 ROWS_MAX = 16
 
 
@@ -207,11 +209,14 @@ def _tree(op, xs):
 
 
 class _Stack:
-    """Samples of the finalize as one array, samples first: reductions are XLA reduces.
+    """Samples as one array, samples first (``(n, ...)``): reductions are XLA reduces.
 
-    :class:`_Rows` has the same interface; the finalize's math is written once against it.
-    Values that are not samples (``(nr,)`` per-channel arrays, scalars) broadcast against
-    every sample.
+    The finalize is written once against this interface, which reads like array code:
+    arithmetic and comparison operators and ``abs`` act per sample; ``x[i:j]`` is a window of
+    samples and ``x[i]`` one sample (a plain array); ``x.max()``, ``min``, ``sum`` and ``all``
+    reduce over the samples; :func:`_where`, :func:`_sign`, :func:`_isfinite` and
+    :func:`_any_channel` are the functions it needs. Plain arrays (``(nr,)`` per channel, or
+    scalars) broadcast against every sample.
     """
 
     def __init__(self, a):
@@ -221,10 +226,10 @@ class _Stack:
         return self.a.shape[0]
 
     def __getitem__(self, i):
-        """A window (``slice``) of the samples, or one sample (``int``) as a plain array."""
         return _Stack(self.a[i]) if isinstance(i, slice) else self.a[i]
 
     def values(self):
+        """The samples as one ``(n, ...)`` array."""
         return self.a
 
     @property
@@ -248,10 +253,9 @@ class _Stack:
         return _Stack(self.a[:, c : c + 1])
 
     def _apply(self, fn, args):
-        # A value that is not samples gets a leading axis (numpy rank promotion, explicit).
+        # A plain array gets a leading axis (numpy rank promotion, explicit); scalars broadcast.
         return _Stack(fn(*(a.a if isinstance(a, _Stack) else a if jnp.ndim(a) == 0 else a[None] for a in args)))
 
-    # Elementwise arithmetic, per sample.
     def __add__(self, o):
         return _map(jnp.add, self, o)
 
@@ -296,12 +300,11 @@ class _Stack:
 
 
 class _Rows(_Stack):
-    """Samples of the finalize as a tuple of arrays, one per sample (at most :data:`ROWS_MAX`).
+    """Samples as a tuple of arrays, one per sample (at most :data:`ROWS_MAX`).
 
-    Every reduction over the samples is then elementwise work on ``(points,)``-shaped rows,
+    Every reduction over the samples is then elementwise work on rows of the point's shape,
     which XLA fuses with the rest of the finalize into few kernels that each read the samples
-    once; separate reduces over stacked samples share ``(samples, points)`` intermediates and
-    write them out between kernels (2.6 ms of a 12 ms 4M-point rollout on an H100).
+    once; reduces over stacked samples write their intermediates out between kernels.
     """
 
     def __len__(self):
@@ -338,11 +341,29 @@ class _Rows(_Stack):
 
 
 def _map(fn, *args):
-    """``fn`` applied per sample; arguments that are not samples broadcast against each."""
+    """``fn`` applied per sample; plain arrays and scalars broadcast against each sample."""
     seqs = [a for a in args if isinstance(a, _Stack)]
     if len({(type(a), len(a)) for a in seqs}) > 1:
         raise ValueError(f"samples of different forms or lengths: {[(type(a).__name__, len(a)) for a in seqs]}")
     return seqs[0]._apply(fn, args)
+
+
+def _where(cond, a, b):
+    """``jnp.where`` per sample."""
+    return _map(jnp.where, cond, a, b)
+
+
+def _sign(x):
+    return _map(jnp.sign, x)
+
+
+def _isfinite(x):
+    return _map(jnp.isfinite, x)
+
+
+def _any_channel(x):
+    """Whether any channel holds, per sample, as a length-1 axis."""
+    return _map(lambda a: jnp.any(a, axis=-1, keepdims=True), x)
 
 
 def _samples(a, rows: bool):
@@ -353,7 +374,7 @@ def _samples(a, rows: bool):
 def _first_time(cond, t):
     """Time of the first sample where ``cond`` (samples of ``(nr,)``) holds, per channel; inf if
     never (the sample times ``t`` increase)."""
-    return _map(lambda c, tt: jnp.where(c, tt, jnp.inf), cond, t).min()
+    return _where(cond, t, jnp.inf).min()
 
 
 def _log_abs_1p(mu):
@@ -380,7 +401,7 @@ def _damping_ar2(z, valid, spacing):
     # The sums of 4th powers stay finite. Fills here and in step_metrics are -inf, not 0: XLA's CSE
     # shares a zero array of the samples' shape with the sample loop's zero output buffer,
     # which must then be copied (a 252 MB copy in a 4M-point rollout on a GPU).
-    scale = jnp.maximum(_map(lambda v, a: jnp.where(v, a, -jnp.inf), valid, abs(z)).max(), 0.0)
+    scale = jnp.maximum(_where(valid, abs(z), -jnp.inf).max(), 0.0)
     z = z / jnp.where(scale > 0, scale, 1.0)
     z1, d1, d2 = z[1:-1], z[1:-1] - z[:-2], z[2:] - z[1:-1]
     # The constant term: least squares on the centred variables.
@@ -499,27 +520,27 @@ def step_metrics(cfg: MetricConfig, t, y, e, y0, yf, ef, t_event, moving=None):
     # sample), t[0] if none is: the sample times increase, so the latest such time.
     settling = t[0] + jnp.zeros_like(band)
     if n > 1:
-        later = _map(lambda o, tt: jnp.where(o, tt, -jnp.inf), outside[:-1], t[1:]).max()
+        later = _where(outside[:-1], t[1:], -jnp.inf).max()
         settling = jnp.maximum(later, settling)
     settling = jnp.where(outside[n - 1], jnp.inf, settling)
 
     # Oscillation: the error keeps crossing its final value without decaying. The transient is
     # read from the output when the reference ends constant (exact in float32 even when r and y
     # differ in scale) and from the error when it ends on a ramp.
-    z = -(y - yf) if moving is None else _map(jnp.where, moving, e - ef, -(y - yf))
+    z = -(y - yf) if moving is None else _where(moving, e - ef, -(y - yf))
     az = abs(z)
     q = max(n // 4, 1)
     amp_mid = (az[q : 2 * q] if n >= 4 else az).max()
     amp_late = az[n - q :].max()
     half = z[n // 2 :]
-    crossings = _map(lambda a, b: jnp.sign(a) != jnp.sign(b), half[1:], half[:-1]).astype(jnp.int32).sum()
+    crossings = (_sign(half[1:]) != _sign(half[:-1])).astype(jnp.int32).sum()
     oscillating = (amp_late >= 0.5 * amp_mid) & (amp_late > band) & (crossings >= 2)
 
     spacing = cfg.decimation * cfg.dt
     # A sampled-data loop is fitted at (multiples of) its controller period.
     base = max(1, -(-cfg.control_every // cfg.decimation))
     after = t > t_event
-    zmax = jnp.maximum(_map(lambda a, v: jnp.where(a, v, -jnp.inf), after, az).max(), 0.0)
+    zmax = jnp.maximum(_where(after, az, -jnp.inf).max(), 0.0)
 
     zetas, wns = [], []
     for c in range(zmax.shape[0]):
@@ -569,8 +590,8 @@ def _reference_events(t, rs):
         t_event = jnp.where(jnp.any(jnp.abs(first) > tol, keepdims=True), t[1], t_event)
     if len(rs) > 2:  # ... and the later ones
         d2 = (rs[2:] - rs[1:-1]) - (rs[1:-1] - rs[:-2])
-        kink = _map(lambda d, tl: jnp.any(jnp.abs(d) > tl, axis=-1, keepdims=True), d2, tol)
-        t_event = jnp.maximum(t_event, _map(lambda k, tt: jnp.where(k, tt, 0.0), kink, t[2:]).max())
+        kink = _any_channel(abs(d2) > tol)
+        t_event = jnp.maximum(t_event, _where(kink, t[2:], 0.0).max())
     last = rs[len(rs) - 1] - (rs[len(rs) - 2] if len(rs) > 1 else 0.0)
     moving = jnp.abs(last) > tol
     return t_event, moving
@@ -603,7 +624,7 @@ def _assemble(cfg, s, yf, ef, ef_class, t, ys, rs):
     # The guard freezes the state before |y| passes `blowup` or turns NaN, so a run that never
     # diverged has finite outputs at every step: finite samples are the whole check (and the
     # final-window sum stays out of a loop that returns `stable` alone).
-    finite = jnp.all(_map(jnp.isfinite, ys).all())
+    finite = jnp.all(_isfinite(ys).all())
     stable = ~s.diverged[0] & ~jnp.any(growing) & finite
     cls = jnp.where(stable, cls, UNSTABLE).astype(jnp.int32)
     return {
@@ -647,7 +668,3 @@ def from_trajectory(t, y, r, u, *, dt=None, diverged=None, **config) -> dict:
 
     s, _ = jax.lax.scan(body, s, (jnp.arange(steps), y, r, u, div))
     return finalize(cfg, s, y, r, jnp.mean(r[cfg.final_start :], axis=0))
-
-
-def class_name(code) -> str:
-    return CLASSES[int(code)]
