@@ -36,6 +36,7 @@ from jaxctrl import registry as R
 from jaxctrl import sensors as SE
 from jaxctrl._experiment import Experiment, ExperimentError
 from jaxctrl._types import Controller, Element, Plant, Signal
+from jaxctrl.controllers import _kinds as CK
 from jaxctrl.loop import (
     DRIFT_SHAPES,
     INTERPOLATIONS,
@@ -139,12 +140,7 @@ STATIC_FIELDS = {
 }
 # Fields that are not plain numbers: their allowed values.
 CHOICES = {
-    ("controller", "form"): ("parallel", "standard"),
-    ("controller", "derivative_on"): ("error", "measurement"),
-    ("controller", "anti_windup"): ("none", "clamp", "back_calculation"),
-    ("controller", "feedforward"): ("none", "reference_rate"),
-    ("controller", "on_when"): ("below", "above"),
-    ("controller", "law"): ("sqrt", "tanh"),
+    **{("controller", k): v for k, v in CK.TYPES.items() if isinstance(v, tuple)},
     ("sim", "integrator"): INTEGRATORS,
     ("sim", "gradient"): SG.GRADIENTS,
     ("actuator", "motor_speed"): A.MOTOR_SPEED,

@@ -11,7 +11,7 @@ import numpy as np
 
 from jaxctrl.controllers.compensation import predictor, smith
 from jaxctrl.controllers.pid import ANTI_WINDUP, DERIVATIVE_ON, FEEDFORWARD, FORMS, PID_KINDS, pid
-from jaxctrl.controllers.simple import wall_follower
+from jaxctrl.controllers.simple import LAWS, ON_WHEN, wall_follower
 from jaxctrl.registry import ConfigError
 
 PID_GAINS = ("kp", "ki", "kd", "K", "Ti", "Td")
@@ -38,8 +38,8 @@ TYPES = {
     "anti_windup": ANTI_WINDUP,
     "feedforward": FEEDFORWARD,
     "reset_on_step": bool,
-    "on_when": ("below", "above"),
-    "law": ("sqrt", "tanh"),
+    "on_when": ON_WHEN,
+    "law": LAWS,
 }
 
 

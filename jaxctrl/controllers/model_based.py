@@ -44,11 +44,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxctrl._types import Controller, Plant
+from jaxctrl.controllers.pid import ANTI_WINDUP, DERIVATIVE_ON, windup_increment
 from jaxctrl.plants.mjx import Arm, arm_of
 from jaxctrl.registry import ConfigError
 
-ANTI_WINDUP = ("none", "clamp", "back_calculation")
-DERIVATIVE_ON = ("error", "measurement")
 ORIENTATION = ("hold", "free")
 _AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -161,14 +160,7 @@ def joint_pid(
         de = rd - qd if derivative_on == "error" else -qd
         v = p["u_bias"] + kp_ * e + s.integral + kd_ * de
         u = _clip(p, v)
-        d_int = ki_ * h * e
-        if anti_windup == "clamp":
-            out = ((v > p["u_max"]) & (d_int > 0)) | ((v < p["u_min"]) & (d_int < 0))
-            d_int = jnp.where(out, 0.0, d_int)
-        elif anti_windup == "back_calculation":
-            kt = p["tracking_gain"]
-            kt = jnp.where(kt > 0, kt, ki_ / jnp.where(kp_ != 0, kp_, 1.0))
-            d_int = d_int + h * kt * (u - v)
+        d_int = windup_increment(anti_windup, p, ki_ * h * e, v, u, kp_, ki_, h)
         return u, JointPIDState(s.integral + d_int)
 
     return Controller(init, update, params, kind)

@@ -71,6 +71,27 @@ def _check(name, value, allowed):
         raise ValueError(f"pid: {name} must be one of {allowed}, got {value!r}")
 
 
+def windup_increment(mode: str, p, d_int, v, u, kp, ki, h):
+    """The integral's increment ``d_int`` after anti-windup (one law for every PID of jaxctrl).
+
+    Args:
+      mode: ``"none"``, ``"clamp"`` (hold the integral while the output is saturated and the
+        error pushes further out) or ``"back_calculation"`` (bleed it by ``h kt (u - v)``, with
+        ``kt = p["tracking_gain"]`` in 1/s, or ``ki / kp`` where that is 0).
+      p: the controller params (``u_min``, ``u_max``, ``tracking_gain``).
+      d_int: the plain increment ``ki h e``; v: the unclipped output; u: the clipped output.
+      kp, ki: the gains in parallel form; h: the controller period, s.
+    """
+    if mode == "clamp":
+        pushing_out = ((v > p["u_max"]) & (d_int > 0)) | ((v < p["u_min"]) & (d_int < 0))
+        return jnp.where(pushing_out, 0.0, d_int)
+    if mode == "back_calculation":
+        kt = p["tracking_gain"]
+        kt = jnp.where(kt > 0, kt, ki / jnp.where(kp != 0, kp, 1.0))
+        return d_int + h * kt * (u - v)
+    return d_int
+
+
 def gains(params, form: str = "parallel"):
     """``(kp, ki, kd)`` from either form's params."""
     if form == "standard":
@@ -180,14 +201,7 @@ def pid(
             u = v
         else:
             u = sg.clip(v, p["u_min"], p["u_max"], gradient, gradient_width)
-        d_int = ki_ * h * e
-        if anti_windup == "clamp":
-            pushing_out = ((v > p["u_max"]) & (d_int > 0)) | ((v < p["u_min"]) & (d_int < 0))
-            d_int = jnp.where(pushing_out, 0.0, d_int)
-        elif anti_windup == "back_calculation":
-            kt = p["tracking_gain"]
-            kt = jnp.where(kt > 0, kt, ki_ / jnp.where(kp_ != 0, kp_, 1.0))
-            d_int = d_int + h * kt * (u - v)
+        d_int = windup_increment(anti_windup, p, ki_ * h * e, v, u, kp_, ki_, h)
         new = PIDState(integral + d_int, deriv, sig)
         if reset_on_step:
             new = new._replace(ref_last=r + jnp.zeros_like(integral), rate_last=ref.rate + jnp.zeros_like(integral))

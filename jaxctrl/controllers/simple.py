@@ -8,6 +8,8 @@ import jax.numpy as jnp
 from jaxctrl import _surrogate as sg
 from jaxctrl._types import Controller
 
+ON_WHEN = ("below", "above")  # bang_bang: ON when the output is below / above the band
+LAWS = ("sqrt", "tanh")  # nonlinear_p: the shape of the law
 
 def _f(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
@@ -48,7 +50,7 @@ def bang_bang(
     same slope, with ``w = gradient_width * scale`` and ``scale`` the band ``2 hysteresis``, or
     ``|r|`` without hysteresis (1 if ``r = 0``).
     """
-    if on_when not in ("below", "above"):
+    if on_when not in ON_WHEN:
         raise ValueError(f"bang_bang: on_when must be 'below' or 'above', got {on_when!r}")
     sg.check(gradient, "bang_bang")
     params = {"u_on": _f(u_on), "u_off": _f(u_off), "hysteresis": _f(hysteresis)}
@@ -81,7 +83,7 @@ def nonlinear_p(k=1.0, law: str = "sqrt", scale=1.0, u_bias=0.0) -> Controller:
     stops in finite time ``2 sqrt(|e0|) / k``. ``law = "tanh"``: ``f(e) = tanh(e / scale)``,
     bounded effort ``|u - u_bias| < k``.
     """
-    if law not in ("sqrt", "tanh"):
+    if law not in LAWS:
         raise ValueError(f"nonlinear_p: law must be 'sqrt' or 'tanh', got {law!r}")
     params = {"k": _f(k), "scale": _f(scale), "u_bias": _f(u_bias)}
 
