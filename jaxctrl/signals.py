@@ -113,18 +113,6 @@ def noise(std=1.0, seed=0, period=0.01, mean=0.0, channels=1) -> Signal:
     return Signal(fn, params, "noise")
 
 
-def sum_of(*signals: Signal) -> Signal:
-    """The sum of several signals; params are ``{"0": ..., "1": ...}`` by position."""
-
-    def fn(p, t):
-        out = signals[0].value(p["0"], t)
-        for i, s in enumerate(signals[1:], start=1):
-            out = out + s.value(p[str(i)], t)
-        return out
-
-    return Signal(fn, {str(i): s.params for i, s in enumerate(signals)}, "sum")
-
-
 def sample(signal: Signal, params, t) -> RefSample:
     """Value, first and second time derivative of ``signal`` at ``t`` (forward-mode in t)."""
     t = jnp.asarray(t, dtype=jnp.result_type(float))
