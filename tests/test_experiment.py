@@ -146,3 +146,19 @@ def test_experiment_validates(kw, match):
     system = jc.closed_loop(first_order(1.0), jc.controllers.p(kp=1.0))
     with pytest.raises(jc.ExperimentError, match=match):
         jc.experiment(system, jc.signals.step(1.0), **kw)
+
+
+def test_analyze_and_zn_take_an_experiment():
+    from jaxctrl import analysis
+    from jaxctrl.tuning import ultimate_simulation
+
+    t = tasks.load("third_order_p")
+    a = analysis.analyze(t)
+    b = analysis.analyze(t.system, t.params, t.reference, t_ref=t.horizon, control_period=t.control_period)
+    assert a["poles"] == b["poles"] and a["stable"] == b["stable"]
+    hand = jc.experiment(t.system, t.reference, dt=t.dt, steps=t.steps, params=t.params)
+    u1 = ultimate_simulation(hand, n_sweep=8, rtol=1e-2)
+    u2 = ultimate_simulation(t.system, t.params, t.reference, t.steps, t.dt, n_sweep=8, rtol=1e-2)
+    assert u1.gain == u2.gain and u1.period == u2.period
+    with pytest.raises(TypeError, match="Experiment"):
+        analysis.analyze(t.system)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from jaxctrl._experiment import Experiment
 from jaxctrl.analysis.frequency import margins
 from jaxctrl.analysis.linearise import Loop, loop_of
 from jaxctrl.analysis.polynomials import (
@@ -83,7 +84,7 @@ def analyze_loop(loop: Loop, *, pade_order: int = PADE_ORDER, critical_tol: floa
 
 def analyze(
     system,
-    params: dict,
+    params: dict | None = None,
     reference=None,
     *,
     t_ref: float | None = None,
@@ -95,11 +96,20 @@ def analyze(
     """Linear analysis of a closed loop (see :func:`analyze_loop` for the keys).
 
     Args:
-      system, params, reference: as for :func:`jaxctrl.rollout`.
+      system, params, reference: as for :func:`jaxctrl.rollout`; or a :class:`jaxctrl.Experiment`
+        (a task) as ``system``, which supplies them, ``control_period`` and ``t_ref`` (its horizon).
       t_ref: time at which the reference gives the linearisation point (s).
       control_period, sample_delay: see :func:`loop_of`.
       pade_order: order of the Pade approximant used for the poles when there is dead time.
       critical_tol: tolerance on ``|zeta - 1|`` for ``critically_damped``.
     """
+    if isinstance(system, Experiment):
+        exp = system
+        system, params = exp.system, exp.params if params is None else params
+        reference = exp.reference if reference is None else reference
+        t_ref = exp.horizon if t_ref is None else t_ref
+        control_period = exp.control_period if control_period is None else control_period
+    elif params is None:
+        raise TypeError("analyze(system, params, reference, ...): give params, or an Experiment alone")
     loop = loop_of(system, params, reference, t_ref=t_ref, control_period=control_period, sample_delay=sample_delay)
     return analyze_loop(loop, pade_order=pade_order, critical_tol=critical_tol)

@@ -312,10 +312,10 @@ def _sustained(st, ref_scale, blow_ratio=1e3, floor=1e-4):
 
 def ultimate_simulation(
     system,
-    params: dict,
-    reference,
-    steps: int,
-    dt: float,
+    params: dict | None = None,
+    reference=None,
+    steps: int | None = None,
+    dt: float | None = None,
     *,
     control_period: float | None = None,
     gain_range: tuple | None = None,
@@ -339,7 +339,8 @@ def ultimate_simulation(
     as sustained.
 
     Args:
-      system, params, reference, steps, dt, control_period: as for :func:`jaxctrl.rollout`.
+      system, params, reference, steps, dt, control_period: as for :func:`jaxctrl.rollout`; or
+        a :class:`jaxctrl.Experiment` (a task) as ``system``, which supplies them.
       gain_range: ``(lo, hi)`` for the sweep, ``lo > 0``.
       n_sweep: gains in the vmapped sweep.
       rtol: relative width of the final bracket.
@@ -355,8 +356,17 @@ def ultimate_simulation(
     import jax
     import jax.numpy as jnp
 
+    from jaxctrl._experiment import Experiment
     from jaxctrl.loop import rollout
 
+    if isinstance(system, Experiment):
+        exp = system
+        system, params = exp.system, exp.params if params is None else params
+        reference = exp.reference if reference is None else reference
+        steps, dt = exp.steps if steps is None else steps, exp.dt if dt is None else dt
+        control_period = exp.control_period if control_period is None else control_period
+    elif params is None or reference is None or steps is None or dt is None:
+        raise TypeError("ultimate_simulation(system, params, reference, steps, dt, ...): give all, or an Experiment")
     lo_k, hi_k = (1e-3, 1e3) if gain_range is None else (float(gain_range[0]), float(gain_range[1]))
     if not 0 < lo_k < hi_k:
         raise ValueError(f"gain_range must satisfy 0 < lo < hi, got {gain_range}")
