@@ -241,14 +241,6 @@ class Task(Experiment):
         return node
 
 
-def _set_in(tree, keys, value):
-    if not keys:
-        return value
-    new = dict(tree)
-    new[keys[0]] = _set_in(tree[keys[0]], keys[1:], value)
-    return new
-
-
 def _err(where, key, msg):
     raise TaskError(f"{where}: {key}: {msg}")
 

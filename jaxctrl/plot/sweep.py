@@ -86,6 +86,18 @@ def _axes_objects(ds, names):
     return out
 
 
+def _boundary(ax, ds, task, vals, gx, gy, notes):
+    """Draw the analytic stability boundary on the ``(gx, gy)`` grid, or note why there is none."""
+    st, label = analytic_stable(ds, task, vals)
+    if st is None:
+        notes.append(f"no analytic boundary: {label}")
+        return
+    st = st.reshape(gx.shape).astype(float)
+    if 0 < st.mean() < 1:
+        ax.contour(gx, gy, st, levels=[0.5], colors="k", linewidths=2.0, linestyles="--")
+    ax.plot([], [], "k--", lw=2.0, label=label)
+
+
 def analytic_stable(ds, task, values: dict) -> tuple[np.ndarray | None, str]:
     """Routh-Hurwitz stability at ``values`` (``{axis name: (B,) array}``) and a label / reason."""
     from jaxctrl.sweeps._boundary import not_applicable, task_stable
@@ -199,14 +211,7 @@ def _draw_2d(ax, ds, x, y, metric, task, fixed: dict, boundary=True, legend=True
         for k, v in fixed.items():
             if k in _axis_info(ds):
                 vals[k] = np.full(gx.size, v)
-        st, label = analytic_stable(ds, task, vals)
-        if st is not None:
-            st = st.reshape(gx.shape).astype(float)
-            if 0 < st.mean() < 1:
-                ax.contour(gx, gy, st, levels=[0.5], colors="k", linewidths=2.0, linestyles="--")
-            ax.plot([], [], "k--", lw=2.0, label=label)
-        else:
-            notes.append(f"no analytic boundary: {label}")
+        _boundary(ax, ds, task, vals, gx, gy, notes)
     from jaxctrl.sweeps import best_point
 
     best = best_point(ds, metric)
@@ -423,14 +428,7 @@ def _scatter(plt, ds, x, y, metric, task, title):
     if y and len(sampled) == 2:
         fx, fy = _fine(xs, info[x].get("scale"), 201), _fine(ys, info[y].get("scale"), 201)
         gx, gy = np.meshgrid(fx, fy)
-        st, label = analytic_stable(ds, task, {x: gx.ravel(), y: gy.ravel()})
-        if st is not None:
-            st = st.reshape(gx.shape).astype(float)
-            if 0 < st.mean() < 1:
-                ax.contour(gx, gy, st, levels=[0.5], colors="k", linewidths=2.0, linestyles="--")
-            ax.plot([], [], "k--", lw=2, label=label)
-        else:
-            notes.append(f"no analytic boundary: {label}")
+        _boundary(ax, ds, task, {x: gx.ravel(), y: gy.ravel()}, gx, gy, notes)
     h, _ = ax.get_legend_handles_labels()
     ax.legend(handles=_legend_handles(cls) + h, fontsize=8, loc="best")
     ax.set_title(title + f"\n{len(xs)} samples" + ("; " + notes[0] if notes else ""), fontsize=10)
