@@ -490,8 +490,8 @@ def guarded_ticks(loop: Loop, carry: Carry, i0, n: int) -> Carry:
     """:func:`ticks` for a block the sample guard may undo: the first ticks (one unrolled group)
     are written out ahead of the loop. The loop then starts from buffers of its own, so the
     block's start state stays alive for the undo without a copy: XLA copies every carried
-    array of a loop whose initial value is still read after it (five 16 MB copies per block
-    of a 4M-point PID sweep on an H200). Not for MJX plants: their step, the bulk of their
+    array of a loop whose initial value is still read after it (measured: benchmarks/NOTES.md,
+    "Sweep design decisions", guarded block). Not for MJX plants: their step, the bulk of their
     compile time, would be compiled a second time."""
     if loop.step_guard or loop.system.plant.costly_observe:
         return ticks(loop, carry, i0, n)[0]

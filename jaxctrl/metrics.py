@@ -400,7 +400,7 @@ def _damping_ar2(z, valid, spacing):
     m = (valid[:-2] & valid[1:-1] & valid[2:]).astype(z.dtype)
     # The sums of 4th powers stay finite. Fills here and in step_metrics are -inf, not 0: XLA's CSE
     # shares a zero array of the samples' shape with the sample loop's zero output buffer,
-    # which must then be copied (a 252 MB copy in a 4M-point rollout on a GPU).
+    # which must then be copied (measured: benchmarks/NOTES.md, "Sweep design decisions").
     scale = jnp.maximum(_where(valid, abs(z), -jnp.inf).max(), 0.0)
     z = z / jnp.where(scale > 0, scale, 1.0)
     z1, d1, d2 = z[1:-1], z[1:-1] - z[:-2], z[2:] - z[1:-1]
