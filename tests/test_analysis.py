@@ -366,7 +366,7 @@ def test_vector_field_and_fixed_points():
 def test_cli_analyze_json_keys(capsys, tmp_path):
     assert cli.main(["analyze", "third_order_p", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert set(out) == set(ANALYZE_KEYS) | {"task", "model"}
+    assert set(out) == set(ANALYZE_KEYS) | {"task", "model", "versions", "device"}
     assert out["gain_margin"] == pytest.approx(2.0, rel=1e-9)
     assert out["classification"] in jc.CLASSES
     assert all(len(p) == 2 for p in out["poles"])

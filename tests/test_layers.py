@@ -13,7 +13,7 @@ import pytest
 PKG = Path(__file__).resolve().parent.parent / "jaxctrl"
 
 LAYERS = [
-    ("jaxctrl._types", "jaxctrl._surrogate", "jaxctrl._delay", "jaxctrl._static", "jaxctrl.registry"),
+    ("jaxctrl._types", "jaxctrl._surrogate", "jaxctrl._delay", "jaxctrl._static", "jaxctrl._io", "jaxctrl.registry"),
     ("jaxctrl.trajectories", "jaxctrl.signals", "jaxctrl.metrics"),
     ("jaxctrl.plants", "jaxctrl.controllers"),
     ("jaxctrl.elements", "jaxctrl.actuators", "jaxctrl.sensors"),

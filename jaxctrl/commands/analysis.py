@@ -3,7 +3,6 @@ rules and phase portraits of a task (see docs/analysis.md)."""
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from pathlib import Path
@@ -85,8 +84,11 @@ def cmd_analyze(args):
         ]
         result["plots"] = [str(f) for f in files]
     if args.json:
-        print(json.dumps(plain(result), indent=2))
-        return 0
+        from jaxctrl.cli import emit_json, provenance
+
+        emit_json(args, plain({**result, **provenance()}))
+        if args.json == "-":
+            return 0
     print(_analysis_text(result))
     return 0
 
@@ -278,8 +280,11 @@ def cmd_zn(args):
         return _err(f"{task.path or task.name}: {exc}")
     result["details"] = details
     if args.json:
-        print(json.dumps(plain(result), indent=2))
-        return 0
+        from jaxctrl.cli import emit_json, provenance
+
+        emit_json(args, plain({**result, **provenance()}))
+        if args.json == "-":
+            return 0
     print(_zn_text(result))
     return 0
 
@@ -354,10 +359,12 @@ def cmd_portrait(args):
 
 
 def register(sub):
+    from jaxctrl.cli import add_json_argument
+
     a = sub.add_parser("analyze", help="linear analysis of the closed loop: poles, Routh, damping, margins")
     a.add_argument("task", help="task file or built-in task name")
     a.add_argument("--set", action="append", default=[], metavar="PATH=VALUE", help="override a field")
-    a.add_argument("--json", action="store_true", help="print JSON")
+    add_json_argument(a, "the analysis, versions and device")
     a.add_argument("--plot", metavar="DIR", help="write root_locus.png, bode.png, nyquist.png into DIR")
     a.add_argument("--pade", type=int, default=4, metavar="N", help="Pade order for poles with dead time (default 4)")
     a.add_argument(
@@ -380,7 +387,7 @@ def register(sub):
         choices=("closed", "open", "relay"),
         help="closed: ultimate gain by P sweep; open: reaction curve; relay: relay experiment",
     )
-    z.add_argument("--json", action="store_true", help="print JSON")
+    add_json_argument(z, "the rules, versions and device")
     z.add_argument(
         "--sampled",
         action="store_true",

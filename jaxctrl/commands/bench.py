@@ -7,12 +7,12 @@ tuning-run and arm rows).
 
 from __future__ import annotations
 
-import json
 import sys
 
 
 def cmd_bench(args) -> int:
     from jaxctrl import bench
+    from jaxctrl.sweeps._summary import jsonable
 
     res = bench.run(
         batch=args.batch or (2**14 if args.quick else 2**22),
@@ -30,15 +30,19 @@ def cmd_bench(args) -> int:
         arm_batch=args.arm_batch,
     )
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=2)
-    print(bench.table(res))
+        from jaxctrl.cli import emit_json
+
+        emit_json(args, jsonable(res))
+    if args.json != "-":
+        print(bench.table(res))
     return 0
 
 
 def add_arguments(p):
     p.add_argument("--quick", action="store_true", help="small batch (2^14) for a CPU check")
-    p.add_argument("--json", metavar="FILE", help="write the results as JSON")
+    from jaxctrl.cli import add_json_argument
+
+    add_json_argument(p, "the results (with versions and device)")
     p.add_argument("--sharded", action="store_true", help="shard the batch over every local device")
     p.add_argument("--batch", type=int, help="points (rounded to a power-of-two grid; default 2^22, 2^14 with --quick)")
     p.add_argument("--steps", type=int, default=1000, help="physics steps per rollout (default 1000)")

@@ -54,7 +54,7 @@ def cmd_sweep(args) -> int:
     from pathlib import Path
 
     from jaxctrl import tasks
-    from jaxctrl.sweeps import SweepError, sweep, use_cpu_cores
+    from jaxctrl.sweeps import sweep, use_cpu_cores
 
     if args.cpu_devices != "1":  # before JAX's first computation
         try:
@@ -66,24 +66,20 @@ def cmd_sweep(args) -> int:
         _initialize_distributed(args)
     import jax
 
-    try:
-        task = tasks.load(args.task, args.set)
-        axes = _axes_with_n(task, args.n) if args.n else None
-        ds = sweep(
-            task,
-            axes,
-            out=args.out,
-            force=args.force,
-            metric=args.metric,
-            metric_samples=args.metric_samples,
-            unroll=args.unroll,
-            memory_budget=args.memory_budget,
-            chunk=args.chunk,
-            progress=not args.no_progress,
-        )
-    except SweepError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    task = tasks.load(args.task, args.set)
+    axes = _axes_with_n(task, args.n) if args.n else None
+    ds = sweep(  # SweepError / TaskError: one line and exit 2 in jaxctrl.cli.main
+        task,
+        axes,
+        out=args.out,
+        force=args.force,
+        metric=args.metric,
+        metric_samples=args.metric_samples,
+        unroll=args.unroll,
+        memory_budget=args.memory_budget,
+        chunk=args.chunk,
+        progress=not args.no_progress,
+    )
     if jax.process_index() != 0:
         return 0
     out = Path(args.out)
@@ -93,8 +89,10 @@ def cmd_sweep(args) -> int:
 
         stability_map(ds, path=out / "stability_map.png", task=task)
     if args.json:
-        print(json.dumps(summary, indent=2))
-    else:
+        from jaxctrl.cli import emit_json
+
+        emit_json(args, summary)
+    if args.json != "-":
         _print_summary(summary, args.out, plot=not args.no_plot)
     return 0
 
@@ -102,10 +100,10 @@ def cmd_sweep(args) -> int:
 def cmd_plot(args) -> int:
     from pathlib import Path
 
-    import xarray as xr
-
+    from jaxctrl._io import require
     from jaxctrl.plot import stability_map
 
+    xr = require("xarray", "jaxctrl plot")
     store = Path(args.dir) / "sweep.zarr"
     if not store.is_dir():
         print(
@@ -141,6 +139,8 @@ def cmd_plot(args) -> int:
 
 
 def register(sub):
+    from jaxctrl.cli import add_json_argument
+
     s = sub.add_parser("sweep", help="batched sweep of a task: sweep.zarr + summary.json + stability_map.png")
     s.add_argument("task", help="task file or built-in task name (with a [sweep] table)")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun resumes)")
@@ -163,7 +163,7 @@ def register(sub):
     )
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.add_argument("--no-plot", action="store_true", help="skip stability_map.png")
-    s.add_argument("--json", action="store_true", help="print summary.json")
+    add_json_argument(s, "summary.json (with versions and device)")
     g = s.add_argument_group("multi-process (see docs/sweep.md)")
     g.add_argument("--distributed", action="store_true", help="call jax.distributed.initialize() first")
     g.add_argument("--coordinator", metavar="HOST:PORT", help="coordinator address (else auto-detected)")

@@ -11,11 +11,12 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from jaxctrl.registry import ConfigError
 
 RULE_INITS = ("zn", "simc", "amigo", "cohen_coon")
 TUNE_KEYS = {
@@ -47,8 +48,9 @@ TUNE_KEYS = {
 SCENARIO_KEYS = ("path", "values", "lin", "log", "n")
 
 
-class TuneError(ValueError):
-    """A ``[tune]`` table is invalid; the message names the file and key."""
+class TuneError(ConfigError):
+    """A ``[tune]`` table is invalid; the message names the file and key (a
+    :class:`jaxctrl.ConfigError`, a ``ValueError``)."""
 
 
 def _err(where, key, msg):
@@ -436,8 +438,9 @@ def tune_task(task, spec: TuneSpec | None = None, *, out=None, progress=False, f
     import jax
 
     from jaxctrl import tuning as T
+    from jaxctrl._io import write_atomic
     from jaxctrl.cli import metrics_dict
-    from jaxctrl.sweeps._summary import _device_info, _versions
+    from jaxctrl.sweeps._summary import _device_info, _versions, jsonable
 
     spec = parse(task) if spec is None else spec
     if steps is not None or starts is not None:
@@ -569,8 +572,9 @@ def tune_task(task, spec: TuneSpec | None = None, *, out=None, progress=False, f
     }
     if ms := _ms_report(task, loss, params0, res.params, spec):
         report["ms"] = ms
+    report = jsonable(report)  # plain JSON types; a non-finite loss (every start diverged) is null
     if out is not None:
-        (out / "tuned.json").write_text(json.dumps(report, indent=2))
+        write_atomic(out / "tuned.json", json.dumps(report, indent=2, allow_nan=False) + "\n")
         np.savez(out / "history.npz", **{k: np.asarray(v) for k, v in res.history.items()})
         from jaxctrl import plot
 
@@ -625,6 +629,10 @@ def _fmt(v):
     return "n/a" if v is None else str(v)
 
 
+def _g6(v):
+    return "n/a (not finite)" if v is None else f"{v:.6g}"
+
+
 def print_report(r: dict, out):
     lines = [
         f"task: {r['task']}  ({r['settings']['starts']} starts x {r['settings']['steps']} iterations, "
@@ -636,7 +644,7 @@ def print_report(r: dict, out):
     imp = r["improvement"]
     n_starts = r["settings"]["starts"]
     lines.append(
-        f"loss {r['initial_loss']:.6g} -> {r['loss']:.6g}"
+        f"loss {_g6(r['initial_loss'])} -> {_g6(r['loss'])}"
         + (f" ({100 * imp:.1f} % lower)" if imp is not None else "")
         + (f" from start {r['best_start']} of {n_starts}" if n_starts > 1 else "")
         + f", within 1 % of its best after {r['iterations_to_converge']} iterations; "
@@ -679,28 +687,29 @@ def print_report(r: dict, out):
 def cmd_tune(args) -> int:
     from jaxctrl import tasks
 
-    try:
-        if not args.x64:  # [tune] x64 = true switches float64 on before anything is built
-            cfg = tasks.apply_overrides(tasks.read_config(tasks.resolve(args.task)), args.set)
-            if isinstance(cfg.get("tune"), dict) and cfg["tune"].get("x64") is True:
-                import jax
+    # TuneError / TaskError: one line and exit 2 in jaxctrl.cli.main.
+    if not args.x64:  # [tune] x64 = true switches float64 on before anything is built
+        cfg = tasks.apply_overrides(tasks.read_config(tasks.resolve(args.task)), args.set)
+        if isinstance(cfg.get("tune"), dict) and cfg["tune"].get("x64") is True:
+            import jax
 
-                jax.config.update("jax_enable_x64", True)
-        task = tasks.load(args.task, args.set)
-        res, report = tune_task(
-            task, out=args.out, progress=not args.no_progress, force=args.force, steps=args.steps, starts=args.starts
-        )
-    except (TuneError, tasks.TaskError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+            jax.config.update("jax_enable_x64", True)
+    task = tasks.load(args.task, args.set)
+    res, report = tune_task(
+        task, out=args.out, progress=not args.no_progress, force=args.force, steps=args.steps, starts=args.starts
+    )
     if args.json:
-        print(json.dumps(report, indent=2))
-    else:
+        from jaxctrl.cli import emit_json
+
+        emit_json(args, report)
+    if args.json != "-":
         print_report(report, args.out)
     return 0
 
 
 def register(sub):
+    from jaxctrl.cli import add_json_argument
+
     s = sub.add_parser("tune", help="gradient tuning of a task's gains: tuned.json + loss.png + response.png")
     s.add_argument("task", help="task file or built-in task name (with a [tune] table)")
     s.add_argument("--out", required=True, metavar="DIR", help="output directory (a rerun resumes its checkpoint)")
@@ -709,5 +718,5 @@ def register(sub):
     s.add_argument("--starts", type=int, metavar="N", help="starting points (default the task's tune.starts)")
     s.add_argument("--force", action="store_true", help="start afresh, discarding DIR/checkpoint.npz")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
-    s.add_argument("--json", action="store_true", help="print tuned.json")
+    add_json_argument(s, "tuned.json (with versions and device)")
     s.set_defaults(fn=cmd_tune)

@@ -101,6 +101,27 @@ def _rank_ok():
     return jax.numpy_rank_promotion("allow")
 
 
+def _import_mjx():
+    """``mujoco.mjx``, imported once with its import-time prints kept off stdout: without the
+    optional ``warp`` package it prints "Failed to import warp: ..." there, which would break
+    ``jaxctrl ... --json | python -m json.tool``. Those two notices are dropped; any other
+    output goes to stderr."""
+    import contextlib
+    import io
+    import sys
+
+    if "mujoco.mjx" in sys.modules:
+        return sys.modules["mujoco.mjx"]
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        from mujoco import mjx
+    notices = ("Failed to import warp", "Failed to import mujoco_warp")
+    rest = [ln for ln in buf.getvalue().splitlines() if not ln.startswith(notices)]
+    if rest:
+        print("\n".join(rest), file=sys.stderr)
+    return mjx
+
+
 class Arm:
     """An MJX arm: the static model, its output layout and the dynamics helpers.
 
@@ -115,6 +136,8 @@ class Arm:
 
     def __init__(self, mj_model, name="arm", outputs=("qpos", "qvel"), site="ee", frictionloss=None):
         import mujoco
+
+        _import_mjx()
 
         m = copy.copy(mj_model)
         self.name = name

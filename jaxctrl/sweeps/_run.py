@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxctrl._io import Interrupted, StopRequest, write_atomic
 from jaxctrl.loop import control_every
 from jaxctrl.metrics import METRIC_NAMES, MetricConfig
 from jaxctrl.sweeps._layout import Layout, make_layout, process_chunks
@@ -566,8 +567,10 @@ def sweep(
     Multi-process: call ``jax.distributed.initialize()`` first in every process and pass the
     same ``out``; each process computes its own chunks (see :func:`process_chunks`).
     """
-    import xarray as xr
-    from tqdm.auto import tqdm
+    from jaxctrl._io import require
+
+    xr = require("xarray", "a sweep")
+    tqdm = require("tqdm.auto", "a sweep").tqdm
 
     t_start = time.perf_counter()
     task = _resolve_task(task)
@@ -694,19 +697,34 @@ def sweep(
     t_run = time.perf_counter()
     pending = None
     computed = 0
-    for c in todo:
-        result = runner(layout.block(c)[1])  # asynchronous dispatch
-        if not runner.host_outputs:
-            for a in result.values():
-                a.copy_to_host_async()  # the copy back starts as soon as the chunk is computed
-        launched = (c, result)
+    finished = 0
+    # With a store, SIGINT / SIGTERM stop after the chunk in flight is written (a rerun resumes);
+    # in memory there is nothing to resume, so they interrupt as usual.
+    with StopRequest(enabled=out is not None) as stop:
+        for c in todo:
+            if stop.requested:
+                break
+            result = runner(layout.block(c)[1])  # asynchronous dispatch
+            if not runner.host_outputs:
+                for a in result.values():
+                    a.copy_to_host_async()  # the copy back starts as soon as the chunk is computed
+            launched = (c, result)
+            if pending is not None:
+                computed += _finish(outputs, layout, pending, bar)
+                finished += 1
+            pending = launched
         if pending is not None:
             computed += _finish(outputs, layout, pending, bar)
-        pending = launched
-    if pending is not None:
-        computed += _finish(outputs, layout, pending, bar)
+            finished += 1
     run_s = time.perf_counter() - t_run
     bar.close()
+    if stop.requested and finished < len(todo):
+        n_done = len(mine) - len(todo) + finished
+        raise Interrupted(
+            f"sweep {task.name} stopped by {stop.name()} after {n_done} of {len(mine)} chunks "
+            f"({computed} points this run); {outputs.dir} holds every finished chunk",
+            stop.signum,
+        )
     steps_per_point = task.steps * spec.n_scenarios
     run = {
         "wall_s": time.perf_counter() - t_start,
@@ -746,7 +764,7 @@ def sweep(
         outputs.finalize({"run": run, "complete": not missing})
         ds = xr.open_zarr(str(outputs.store), consolidated=True)
         summary = summarize(ds, run)
-        (outputs.dir / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+        write_atomic(outputs.dir / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     else:
         ds = xr.open_zarr(str(outputs.store), consolidated=False)
     ds.attrs["run"] = run

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from jaxctrl.metrics import METRIC_NAMES
+from jaxctrl.registry import ConfigError
 
 METHODS = ("random", "latin_hypercube", "sobol")
 REDUCE = ("mean", "max")
@@ -59,8 +60,9 @@ FLOAT_METRICS = tuple(m for m in METRIC_NAMES if m not in ("switches", "stable",
 ALL_VARIABLES = FLOAT_METRICS + ("switches", "stable", "classification")
 
 
-class SweepError(ValueError):
-    """A sweep specification or output directory is invalid; the message names file and key."""
+class SweepError(ConfigError):
+    """A sweep specification or output directory is invalid; the message names file and key.
+    A :class:`jaxctrl.ConfigError` (a ``ValueError``), like every input error."""
 
 
 def _err(where, key, msg):

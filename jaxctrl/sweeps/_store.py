@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from jaxctrl._io import require
 from jaxctrl.metrics import CLASSES
 from jaxctrl.sweeps._layout import Layout
 from jaxctrl.sweeps._spec import FLOAT_METRICS, SweepSpec
@@ -185,7 +186,7 @@ class _Outputs:
 
     def read_manifest(self):
         """The manifest of the store in ``out``, or ``None`` if there is no (finished) store."""
-        import zarr
+        zarr = require("zarr", "a sweep store")
 
         if not (self.store / "zarr.json").is_file():
             return None
@@ -195,7 +196,7 @@ class _Outputs:
     def create(self, layout: Layout, coords: dict, manifest: dict):
         import warnings
 
-        import zarr
+        zarr = require("zarr", "a sweep store")
 
         shutil.rmtree(self.dir / PROGRESS, ignore_errors=True)
         if self.store.exists():
@@ -230,14 +231,14 @@ class _Outputs:
             zarr.consolidate_metadata(str(self.store))
 
     def open(self):
-        import zarr
+        zarr = require("zarr", "a sweep store")
 
         self.group = zarr.open_group(str(self.store), mode="r+", use_consolidated=False)
 
     def finalize(self, extra_attrs: dict):
         import warnings
 
-        import zarr
+        zarr = require("zarr", "a sweep store")
 
         g = zarr.open_group(str(self.store), mode="r+", use_consolidated=False)
         g.attrs.update(extra_attrs)

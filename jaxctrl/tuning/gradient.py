@@ -51,6 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from jaxctrl._io import Interrupted, StopRequest, require
 from jaxctrl.tuning.loss import did_you_mean, get_path, set_path
 
 MODES = ("auto", "reverse", "forward")
@@ -549,29 +550,37 @@ def tune(
     base = params0
     bar = None
     if progress:
-        from tqdm.auto import tqdm
-
+        tqdm = require("tqdm.auto", "a tuning progress bar").tqdm
         bar = tqdm(total=steps, initial=done, desc=f"tune {n_starts} start{'s' * (n_starts > 1)}", unit="it")
     compile_s = None
-    while done < steps:
-        t0 = time.perf_counter()
-        state, rec = run_chunk(state, base, zb)
-        rec = jax.device_get(rec)
-        if compile_s is None:
-            compile_s = time.perf_counter() - t0
-        for k in hist:
-            hist[k][:, done : done + chunk] = np.asarray(rec[k])
-        done += chunk
-        if checkpoint_path is not None:
-            _save(os.fspath(checkpoint_path), fingerprint, state, hist, done)
-        if bar is not None:
-            best = np.nanmin(np.where(np.isfinite(hist["loss"][:, :done]), hist["loss"][:, :done], np.nan))
-            bar.set_postfix(loss=f"{best:.4g}")
-            bar.update(chunk)
-        if callback is not None:
-            callback(done, {k: v[:, :done] for k, v in hist.items()})
+    # With a checkpoint, SIGINT / SIGTERM stop after the chunk of iterations in flight is saved
+    # (a rerun resumes it); without one there is nothing to resume, so they interrupt as usual.
+    with StopRequest(enabled=checkpoint_path is not None) as stop:
+        while done < steps and not stop.requested:
+            t0 = time.perf_counter()
+            state, rec = run_chunk(state, base, zb)
+            rec = jax.device_get(rec)
+            if compile_s is None:
+                compile_s = time.perf_counter() - t0
+            for k in hist:
+                hist[k][:, done : done + chunk] = np.asarray(rec[k])
+            done += chunk
+            if checkpoint_path is not None:
+                _save(os.fspath(checkpoint_path), fingerprint, state, hist, done)
+            if bar is not None:
+                best = np.nanmin(np.where(np.isfinite(hist["loss"][:, :done]), hist["loss"][:, :done], np.nan))
+                bar.set_postfix(loss=f"{best:.4g}")
+                bar.update(chunk)
+            if callback is not None:
+                callback(done, {k: v[:, :done] for k, v in hist.items()})
     if bar is not None:
         bar.close()
+    if done < steps:
+        raise Interrupted(
+            f"tuning stopped by {stop.name()} after {done} of {steps} iterations; "
+            f"{os.fspath(checkpoint_path)} holds them",
+            stop.signum,
+        )
 
     best_loss = np.asarray(state.best_loss, float)
     best_stable = np.asarray(state.best_stable)
