@@ -613,7 +613,7 @@ def rollout(
     *,
     control_period: float | None = None,
     record: str = "metrics",
-    metric_samples: int = 512,
+    metric_samples: int | None = None,
     blowup: float = 1e6,
     unroll: int = 1,
     metrics: tuple[str, ...] | None = None,
@@ -629,8 +629,14 @@ def rollout(
       steps: physics steps (horizon ``steps * dt``); a multiple of the control ratio.
       dt: physics step, s (static).
       control_period: controller period, s, a multiple of ``dt`` (default ``dt``).
-      record: ``"metrics"`` (streaming, O(1) memory in ``steps``), ``"trajectory"`` or ``"both"``.
-      metric_samples: decimated points kept for the time-domain metrics in ``"metrics"`` mode.
+      record: ``"metrics"`` (streaming accumulators and a record of the output and reference
+        for the time-domain metrics, ``metric_samples`` points), ``"trajectory"`` or ``"both"``.
+      metric_samples: points of that record in ``"metrics"`` mode. ``None`` (default): every
+        physics step up to :data:`jaxctrl.metrics.EXACT_SAMPLES` steps, so rise and settling
+        times are those of python-control's ``step_info`` on the physics grid (memory of two
+        ``(nr,)`` values per step). A number bounds the record (a sweep's memory per point): the
+        samples are every ``ceil(steps / metric_samples)`` steps and the rise and settling
+        crossings are interpolated between them (error bound in docs/tasks.md, Metrics).
       blowup: guard on ``|y|``; past it the state freezes and the run is marked unstable.
       unroll: ``lax.scan`` unroll of the physics loop (a speed knob on accelerators: 16 on GPUs;
         keep 1 on CPUs, where XLA may recompute an unrolled block once per output).

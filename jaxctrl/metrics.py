@@ -10,11 +10,16 @@ agree). Times are measured from the start of the rollout; a time that is never r
 For outputs with several channels the integrals (``iae``, ``ise``, ``itae``, ``effort``) and
 ``switches`` sum over channels; every other metric is per channel, shape ``(nr,)``.
 
-The streaming form keeps O(1) state per rollout plus a decimated record of at most
-``metric_samples`` points, from which rise and settling times, damping and the classification
-are read: they are exact (sample for sample) when the horizon has no more steps than
-``metric_samples`` and have a resolution of ``horizon / metric_samples`` otherwise. Every other
-metric is exact at every physics step.
+The streaming form keeps O(1) state per rollout plus a record of the output and reference, from
+which rise and settling times, damping and the classification are read. A single rollout records
+every physics step by default (:data:`EXACT_SAMPLES`), so its rise and settling times are those
+of python-control's ``step_info`` on the physics grid. A sweep bounds the record to
+``metric_samples`` points (every ``decimation`` steps); the rise and settling crossings are then
+read from the straight line between the two samples that bracket them and rounded to the physics
+step grid: for a response that crosses once between those samples the error is at most
+``dt + h**2 max|y''| / (8 |y'|)`` (``h`` the sample spacing, ``y'`` the slope at the crossing),
+and a band excursion that starts and ends between two samples is not seen. Every other metric is
+exact at every physics step.
 
 Stability: a rollout is ``stable`` unless its output blew past the guard (``blowup``, the loop
 then freezes the state so no inf / NaN is produced) or its error to the reference grew over the
@@ -68,11 +73,19 @@ METRIC_NAMES = (
 )
 
 
+# The sampled record of a rollout that does not name ``metric_samples``: every physics step up to
+# this many (exact rise and settling times; two (nr,) samples per step, 8 MB for a SISO float32
+# loop at the limit), decimated to this many beyond.
+EXACT_SAMPLES = 2**20
+
+
 class MetricConfig(NamedTuple):
     """Static settings of the metrics (hashable).
 
     ``decimation`` is the spacing, in physics steps, of the sampled output that the time-domain
-    metrics read (``n_samples = steps // decimation`` samples from ``t = 0``); 1 is exact.
+    metrics read (``n_samples = steps // decimation`` samples from ``t = 0``); 1 is exact, and
+    above 1 the rise and settling crossings are interpolated between samples (see
+    :func:`step_metrics`).
     """
 
     steps: int
@@ -87,9 +100,14 @@ class MetricConfig(NamedTuple):
     critical_tol: float = 0.05
 
     @classmethod
-    def for_rollout(cls, steps: int, dt: float, metric_samples: int, control_every: int = 1, **kw):
-        """Sample spacing for at most ``metric_samples`` samples, a multiple of the control ratio."""
-        if metric_samples < 8:
+    def for_rollout(cls, steps: int, dt: float, metric_samples: int | None, control_every: int = 1, **kw):
+        """Sample spacing for at most ``metric_samples`` samples, a multiple of the control ratio.
+
+        ``None`` samples every physics step (exact metrics) up to :data:`EXACT_SAMPLES` steps and
+        spreads :data:`EXACT_SAMPLES` samples over a longer horizon."""
+        if metric_samples is None:
+            metric_samples = EXACT_SAMPLES
+        elif metric_samples < 8:
             raise ValueError(f"metric_samples must be >= 8, got {metric_samples}")
         dec = max(1, math.ceil(steps / metric_samples))
         dec = math.ceil(dec / control_every) * control_every
@@ -286,6 +304,9 @@ class _Stack:
     def __gt__(self, o):
         return _map(jnp.greater, self, o)
 
+    def __lt__(self, o):
+        return _map(jnp.less, self, o)
+
     def __ge__(self, o):
         return _map(jnp.greater_equal, self, o)
 
@@ -371,10 +392,76 @@ def _samples(a, rows: bool):
     return _Rows(tuple(a[i] for i in range(a.shape[0]))) if rows else _Stack(a)
 
 
-def _first_time(cond, t):
-    """Time of the first sample where ``cond`` (samples of ``(nr,)``) holds, per channel; inf if
-    never (the sample times ``t`` increase)."""
-    return _where(cond, t, jnp.inf).min()
+def _step_within(frac, dec: int, first: bool):
+    """Physics step within a sample interval of ``dec`` steps at which a crossing at fraction
+    ``frac`` of the interval is seen: the first step at or after it (``first``, in ``[1, dec]``)
+    or the last step before it (in ``[0, dec - 1]``)."""
+    if first:
+        return _map(lambda f: jnp.clip(jnp.ceil(f * dec), 1, dec), frac)
+    return _map(lambda f: jnp.clip(jnp.floor(f * dec), 0, dec - 1), frac)
+
+
+def _grid_time(cfg: MetricConfig, t_sample, j):
+    """The time ``j`` physics steps after a sample time, as ``step index * dt`` (the product the
+    sample times and an exact record are computed by; no rounding of a sum that may differ
+    between compilations)."""
+    dec, dt = cfg.decimation, cfg.dt
+
+    def at(ts, jj):
+        i = jnp.round(ts / (dec * dt)).astype(jnp.int32)
+        return (i * dec + jj.astype(jnp.int32)).astype(ts.dtype) * dt
+
+    return _map(at, t_sample, j)
+
+
+def _safe_den(x):
+    """``x`` where positive, else 1 (a denominator read only where it is positive)."""
+    return _where(x > 0, x, 1.0)
+
+
+def _first_crossing(cfg: MetricConfig, g, t):
+    """Time of the first physics step with ``g >= 0`` (samples of ``(nr,)``), per channel; inf if
+    never.
+
+    Exact when every step is a sample. Between decimated samples ``g[i-1] < 0 <= g[i]``, the
+    crossing of the straight line through them is taken and rounded up to the physics step grid
+    (python-control's ``step_info`` reports the first grid time at or past the threshold).
+    """
+    reached = g >= 0
+    first = _where(reached, t, jnp.inf).min()
+    if cfg.decimation == 1 or len(g) < 2:
+        return first
+    g0, g1 = g[:-1], g[1:]
+    up = reached[1:] & (g0 < 0)
+    frac = -g0 / _safe_den(g1 - g0)
+    est = _grid_time(cfg, t[:-1], _step_within(frac, cfg.decimation, True))
+    return jnp.minimum(first, _where(up, est, jnp.inf).min())
+
+
+def _settling_time(cfg: MetricConfig, dev_f, band, t):
+    """Settling time from ``dev_f = y - yf`` (samples of ``(nr,)``): the step after the last one
+    with ``|y - yf| >= band`` (inf if that is the last sample), ``t[0]`` if there is none.
+
+    Exact when every step is a sample. Between a decimated sample outside the band and the next
+    one inside it, the last step outside is read from the straight line through the two (the
+    side of the band the first one is on).
+    """
+    a = abs(dev_f)
+    outside = a >= band
+    n = len(t)
+    settling = t[0] + jnp.zeros_like(band)
+    if n > 1:
+        after = t[1:]
+        if cfg.decimation > 1:
+            # v: distance into the band from the edge that the outside sample lies beyond.
+            side = _where(dev_f[:-1] >= 0, 1.0, -1.0)
+            v0, v1 = a[:-1], side * dev_f[1:]
+            frac = (v0 - band) / _safe_den(v0 - v1)
+            est = _grid_time(cfg, t[:-1], _step_within(frac, cfg.decimation, False) + 1.0)
+            after = _where(outside[1:], after, est)
+        later = _where(outside[:-1], after, -jnp.inf).max()
+        settling = jnp.maximum(later, settling)
+    return jnp.where(outside[n - 1], jnp.inf, settling)
 
 
 def _log_abs_1p(mu):
@@ -509,20 +596,13 @@ def step_metrics(cfg: MetricConfig, t, y, e, y0, yf, ef, t_event, moving=None):
     no_step = (scale <= 1e-3 * excursion) | (scale <= 1e-9 * (1.0 + jnp.abs(y0)))
     sgn = jnp.where(dyf >= 0, 1.0, -1.0)
     lo, hi = cfg.rise_limits
-    t_lo = _first_time(sgn * (dev - lo * dyf) >= 0, t)
-    t_hi = _first_time(sgn * (dev - hi * dyf) >= 0, t)
+    t_lo = _first_crossing(cfg, sgn * (dev - lo * dyf), t)
+    t_hi = _first_crossing(cfg, sgn * (dev - hi * dyf), t)
     rise = jnp.where(no_step, 0.0, t_hi - t_lo)
     rise = jnp.where(jnp.isnan(rise), jnp.inf, rise)
     band = cfg.settle_band * jnp.where(no_step, jnp.maximum(excursion, 1e-12), scale)
-    outside = abs(y - yf) >= band
+    settling = _settling_time(cfg, y - yf, band, t)
     n = len(t)
-    # The time of the sample after the last one outside the band (inf if that is the last
-    # sample), t[0] if none is: the sample times increase, so the latest such time.
-    settling = t[0] + jnp.zeros_like(band)
-    if n > 1:
-        later = _where(outside[:-1], t[1:], -jnp.inf).max()
-        settling = jnp.maximum(later, settling)
-    settling = jnp.where(outside[n - 1], jnp.inf, settling)
 
     # Oscillation: the error keeps crossing its final value without decaying. The transient is
     # read from the output when the reference ends constant (exact in float32 even when r and y
