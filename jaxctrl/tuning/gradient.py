@@ -32,7 +32,9 @@ stored trajectory, best for few gains and long horizons) or ``"auto"``: forward 
 
 The run goes in chunks of ``chunk`` iterations (one compiled call each, the same program every
 time); between chunks a progress bar moves and, with ``checkpoint_path``, the whole state is
-written so that a killed run resumes where it stopped and ends with the same result.
+written so that a killed run resumes where it stopped and ends with the same result. With a
+checkpoint, SIGINT / SIGTERM stop the run after the chunk in flight is saved
+(:class:`jaxctrl._io.Interrupted`, a ``KeyboardInterrupt``).
 """
 
 from __future__ import annotations
