@@ -25,11 +25,37 @@ def euler(f, p, x, u, d, dt, k1=None):
 
 
 def rk4(f, p, x, u, d, dt, k1=None):
+    return jax.tree.map(jnp.add, x, rk4_increment(f, p, x, u, d, dt, k1))
+
+
+def rk4_increment(f, p, x, u, d, dt, k1=None):
+    """The RK4 step's increment ``x_{k+1} - x_k`` (before it is added to ``x``)."""
     k1 = f(p, x, u, d) if k1 is None else k1
     k2 = f(p, axpy(x, k1, 0.5 * dt), u, d)
     k3 = f(p, axpy(x, k2, 0.5 * dt), u, d)
     k4 = f(p, axpy(x, k3, dt), u, d)
-    return jax.tree.map(lambda x_, a, b, c, e: x_ + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + e), x, k1, k2, k3, k4)
+    return jax.tree.map(lambda a, b, c, e: (dt / 6.0) * (a + 2.0 * b + 2.0 * c + e), k1, k2, k3, k4)
+
+
+def compensated_add(x, err, dx):
+    """``x + dx`` for a state carried as its rounded value ``x`` and rounding error ``err``
+    (leaf by leaf; the state is ``x + err``): ``(x_new, err_new)``.
+
+    Near a fixed point the increment of a step falls below half an ulp of ``x`` and a plain
+    ``x + dx`` stalls (float32: ``x = 1`` moves only by increments above 6e-8). Here the
+    increment and the carried error are added together, and the rounding error of that sum,
+    exact by Knuth's TwoSum, is carried to the next step, so the small increments accumulate
+    as in exact arithmetic. Six flops per component; the derivative of ``err_new`` is zero,
+    so tangents and cotangents are those of ``x + dx``.
+    """
+    y = jax.tree.map(jnp.add, dx, err)
+    s = jax.tree.map(jnp.add, x, y)
+
+    def error(a, b, s_):
+        bp = s_ - a
+        return (a - (s_ - bp)) + (b - bp)
+
+    return s, jax.tree.map(error, x, y, s)
 
 
 def semi_implicit(f, p, x, u, d, dt, n_pos, k1=None):
@@ -52,6 +78,21 @@ def matvec(A, xs):
     """``A @ x`` for a component tuple ``xs``: a tuple of ``(1,)`` rows (unrolled sums)."""
     n = len(xs)
     return tuple(sum(A[i, j] * xs[j] for j in range(n)) for i in range(A.shape[0]))
+
+
+def zoh_integral(A, dt):
+    """``Gamma = integral_0^dt e^{A s} ds``, so that the exact zero-order-hold step of
+    ``x' = A x + B u`` is ``x + Gamma (A x + B u)`` (``e^{A dt} = I + Gamma A``).
+
+    Written as an increment, the step keeps its fixed point (``A x + B u = 0``) exactly in
+    any precision and adds a small correction to ``x`` (see :func:`compensated_add`), where
+    ``e^{A dt} x + B_d u`` rounds ``e^{A dt}`` near ``I`` and loses digits. From the block
+    exponential ``expm([[A, I], [0, 0]] dt)``; differentiable in ``A``.
+    """
+    n = A.shape[0]
+    top = jnp.concatenate([A, jnp.eye(n, dtype=A.dtype)], axis=1)
+    M = jnp.concatenate([top, jnp.zeros((n, 2 * n), A.dtype)], axis=0)
+    return jsl.expm(M * dt)[:n, n:]
 
 
 def zoh(A, B, dt):

@@ -1,9 +1,12 @@
 """Linear time-invariant plants: transfer functions, state space, first order plus dead time.
 
-State is ``{"x": x, "w": (nu,), "delay": DelayState}`` (``x`` a tuple of ``n`` ``(1,)`` components
-for ``n <= COMPONENT_STATES``, else an ``(n,)`` vector): ``w`` is the input the plant received
-on its last step, used for direct feedthrough ``D`` (so ``y_k = C x_k + D w_{k-1}``, which
-avoids an algebraic loop with the controller; exact when ``D = 0``).
+State is ``{"x": x, "x_err": x_err, "w": (nu,), "delay": DelayState}`` (``x`` a tuple of ``n``
+``(1,)`` components for ``n <= COMPONENT_STATES``, else an ``(n,)`` vector): ``w`` is the input
+the plant received on its last step, used for direct feedthrough ``D`` (so ``y_k = C x_k + D
+w_{k-1}``, which avoids an algebraic loop with the controller; exact when ``D = 0``). ``x_err``
+(the shape of ``x``) is the rounding error of ``x``: each step adds its increment to ``x`` with
+that error carried (compensated summation), so a float32 rollout converges to a fixed point as
+float64 does instead of stalling where the increment falls below half an ulp.
 
 Dead time delays the plant input (``u + d``) through a ring buffer; it is exact for delays that
 are whole multiples of the physics step ``dt`` and linearly interpolated otherwise. The buffer is
@@ -57,7 +60,8 @@ def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, d
 
     def init(p):
         x0 = _f(p["x0"])
-        s = {"x": _st.split(x0) if comp else x0, "w": jnp.zeros((nu,), x0.dtype)}
+        x = _st.split(x0) if comp else x0
+        s = {"x": x, "x_err": jax.tree.map(jnp.zeros_like, x), "w": jnp.zeros((nu,), x0.dtype)}
         if has_delay:
             s["delay"] = _delay.init(jnp.zeros((nu,), x0.dtype), length)
         return s
@@ -69,9 +73,8 @@ def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, d
     if integrator == "zoh" and not discrete:
 
         def prepare(p, dt_):
-            A, B, _, _ = linear(p)
-            Ad, Bd = integ.zoh(A, B, dt_)
-            return {**p, "_Ad": Ad, "_Bd": Bd}
+            A, _, _, _ = linear(p)
+            return {**p, "_G": integ.zoh_integral(A, dt_)}
 
     else:
         prepare = Plant._field_defaults["prepare"]
@@ -81,17 +84,20 @@ def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, d
         out = {}
         if has_delay:
             w, out["delay"] = _delay.push_read(s["delay"], w, p["delay"], dt_)
+        # Every form as an increment added with its rounding error carried (x_err), so
+        # float32 keeps its digits near a fixed point (see integ.compensated_add).
         x = s["x"]
         if discrete:
             A, B, _, _ = linear(p)
-            x = jax.tree.map(jnp.add, mv(A, x), mv(B, vec(w)))
+            dx = jax.tree.map(jnp.add, mv(A - jnp.eye(n, dtype=A.dtype), x), mv(B, vec(w)))
         elif integrator == "zoh":
-            x = jax.tree.map(jnp.add, mv(p["_Ad"], x), mv(p["_Bd"], vec(w)))
+            dx = mv(p["_G"], f(p, x, w, None))
         elif integrator == "euler":
-            x = integ.euler(f, p, x, w, None, dt_)
+            dx = jax.tree.map(lambda k: dt_ * k, f(p, x, w, None))
         else:
-            x = integ.rk4(f, p, x, w, None, dt_)
-        return {"x": x, "w": w, **out}
+            dx = integ.rk4_increment(f, p, x, w, None, dt_)
+        x, x_err = integ.compensated_add(x, s["x_err"], dx)
+        return {"x": x, "x_err": x_err, "w": w, **out}
 
     def observe(p, s):
         _, _, C, D = linear(p)
