@@ -49,7 +49,8 @@ class Experiment:
       steps: physics steps of one rollout.
       dt: physics step, s.
       control_period: controller period, s (a multiple of ``dt``), or ``None`` for every step.
-      metric_samples: decimated samples of the time-domain metrics.
+      metric_samples: samples of the time-domain metrics' record (``None``: every step, exact;
+        a number bounds the record and interpolates its crossings, see :func:`jaxctrl.rollout`).
       blowup: ``|y|`` above which a rollout counts as diverged.
       name, description: labels carried into sweep stores and reports.
       aliases: extra dotted names -> params keys (``{"sim.x0": ("plant", "x0")}``).
@@ -62,7 +63,7 @@ class Experiment:
     steps: int
     dt: float
     control_period: float | None = None
-    metric_samples: int = 512
+    metric_samples: int | None = None
     blowup: float = 1e6
     name: str = "experiment"
     description: str = ""
@@ -225,7 +226,7 @@ def experiment(
     horizon: float | None = None,
     params: dict | None = None,
     control_period: float | None = None,
-    metric_samples: int = 512,
+    metric_samples: int | None = None,
     blowup: float = 1e6,
     name: str = "experiment",
     description: str = "",
@@ -267,7 +268,7 @@ def experiment(
         steps=int(steps),
         dt=float(dt),
         control_period=None if control_period is None else float(control_period),
-        metric_samples=int(metric_samples),
+        metric_samples=None if metric_samples is None else int(metric_samples),
         blowup=float(blowup),
         name=name,
         description=description,

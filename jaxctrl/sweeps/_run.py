@@ -594,7 +594,7 @@ def sweep(
         raise SweepError(f"{spec.where}: a multi-process sweep needs out=DIR (each process writes its chunks there)")
     devices = list(devices) if devices is not None else jax.local_devices()
     explicit_ms = spec.metric_samples or task.config.get("sim", {}).get("metric_samples")
-    ms = int(explicit_ms or min(task.metric_samples, DEFAULT_METRIC_SAMPLES))
+    ms = int(explicit_ms or min(task.metric_samples or DEFAULT_METRIC_SAMPLES, DEFAULT_METRIC_SAMPLES))
     unroll_ = int(spec.unroll) if spec.unroll else default_unroll(task, devices)
     fdtype = np.dtype(jnp.result_type(float))
     fp, ident = fingerprint(task, spec, ms, fdtype)
