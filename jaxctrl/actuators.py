@@ -31,9 +31,11 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxctrl import _delay
 from jaxctrl import _surrogate as sg
+from jaxctrl import registry as _R
 from jaxctrl._types import Element
 from jaxctrl.elements import series
 
@@ -58,6 +60,9 @@ def saturation(lo=-1.0, hi=1.0, *, gradient: str = "exact", gradient_width: floa
     Smooth surrogate: rounded corners of width ``gradient_width * (hi - lo)``; straight-through: identity.
     """
     sg.check(gradient, "saturation")
+    _R.finite("saturation", "saturation", lo, "lo", inf_ok=True)
+    _R.finite("saturation", "saturation", hi, "hi", inf_ok=True)
+    _R.ordered("saturation", "saturation", lo, hi)
     lim = jnp.stack([_f(lo), _f(hi)])
 
     def apply(p, s, x, dt):
@@ -73,6 +78,7 @@ def quantization(step=0.01, *, gradient: str = "exact", gradient_width: float = 
     Smooth surrogate: logistic risers of width ``gradient_width * step``; straight-through: identity.
     """
     sg.check(gradient, "quantization")
+    _R.nonnegative("quantization", "quantization", step, "the command resolution")
 
     def apply(p, s, x, dt):
         return sg.quantize(x, p["quantization"], gradient, gradient_width), s
@@ -86,6 +92,7 @@ def dead_zone(half_width=0.1, *, gradient: str = "exact", gradient_width: float 
     Smooth surrogate: rounded corners of width ``width * half_width``; straight-through: identity.
     """
     sg.check(gradient, "dead_zone")
+    _R.nonnegative("dead_zone", "dead_zone", half_width, "half-width of the dead band")
 
     def apply(p, s, x, dt):
         return sg.dead_zone(x, p["dead_zone"], gradient, gradient_width), s
@@ -102,6 +109,7 @@ def rate_limit(rate=1.0) -> Element:
     ``rate`` in units of ``u`` per second; params ``{"rate_limit": rate}``; the output starts
     at the initial input (zero). Piecewise linear, so its exact gradient is used.
     """
+    _R.positive("rate_limit", "rate_limit", rate, "units of u per s", inf_ok=True)
 
     def init(p, x0):
         return _f(x0)
@@ -122,6 +130,7 @@ def backlash(play=0.1) -> Element:
     holds until ``u`` has travelled ``play`` back. Params ``{"backlash": play}``; the output
     starts at the initial input, in the middle of the play.
     """
+    _R.nonnegative("backlash", "backlash", play, "total gear play")
 
     def init(p, x0):
         return _f(x0)
@@ -146,10 +155,15 @@ def delay(delay=0.0, *, dt: float, max_delay: float | None = None, fill: str = "
         ``init`` (an actuator: zero command), ``"first"`` the first input (a sensor: the output
         the plant rested at).
     """
+    _R.nonnegative("delay", "delay", delay, "a transport delay, s")
+    if np.ndim(delay):
+        raise _R.bad_field("delay", "delay", f"expected one number (s), got {np.asarray(delay).tolist()}")
     d = float(delay)
+    if max_delay is not None:
+        _R.nonnegative("delay", "max_delay", max_delay, "s")
     max_delay = d if max_delay is None else float(max_delay)
-    if d < 0 or max_delay < d:
-        raise ValueError(f"delay: need 0 <= delay <= max_delay, got delay = {d}, max_delay = {max_delay}")
+    if max_delay < d:
+        raise _R.bad_field("delay", "max_delay", f"expected >= delay = {d:g} s, got {max_delay:g}")
     if fill not in ("initial", "first"):
         raise ValueError(f"delay: fill must be 'initial' or 'first', got {fill!r}")
     length = _delay.buffer_length(max_delay, dt)
@@ -193,6 +207,9 @@ def pwm(
     the gradient of the averaged output.
     """
     sg.check(gradient, "pwm")
+    _R.positive("pwm", "pwm_period", period, "the carrier period, s")
+    _R.finite("pwm", "pwm_levels", levels)
+    _R.ordered("pwm", "pwm_levels", levels[0], levels[1], ("low", "high"))
     params = {"pwm_period": _f(period), "pwm_levels": jnp.stack([_f(levels[0]), _f(levels[1])])}
 
     def init(p, x0):
@@ -265,6 +282,8 @@ def motor(
     if speed not in MOTOR_SPEED:
         raise ValueError(f"motor: speed must be one of {MOTOR_SPEED}, got {speed!r}")
     offset = int(offset)
+    _R.positive("motor", "stall_torque", stall_torque, "N m")
+    _R.positive("motor", "no_load_speed", no_load_speed, "rad/s or m/s")
     params = {"stall_torque": _f(stall_torque), "no_load_speed": _f(no_load_speed)}
 
     def init(p, x0):

@@ -49,13 +49,100 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
+import numpy as np
+
 
 class ConfigError(ValueError):
     """A task file, an override or a kind's fields are invalid; the message names the file and key.
 
     The task layer's ``TaskError`` is this class, so that plants and controllers raise it
-    without importing the task layer.
+    without importing the task layer. A factory called from the Python API raises it too
+    (:func:`bad_field`: ``"mass_spring_damper: m: expected > 0 (a mass), got -1.0"``); then
+    ``field`` and ``detail`` hold the parameter and the text, so that a task file reports the
+    same words under its own file and dotted key (``"task.toml: plant.m: expected > 0 ..."``).
     """
+
+    field: str | None = None  # the factory's parameter the message is about, if one
+    detail: str | None = None  # the message without its "owner: field: " prefix
+
+
+def bad_field(owner: str, field: str, detail: str) -> ConfigError:
+    """The :class:`ConfigError` ``"owner: field: detail"`` of a factory's parameter (raise it)."""
+    exc = ConfigError(f"{owner}: {field}: {detail}")
+    exc.field, exc.detail = field, detail
+    return exc
+
+
+def did_you_mean(name, options, *more) -> str:
+    """`` (did you mean 'a' or 'b'?)`` for the options closest to ``name`` (``""`` if none).
+
+    ``more`` are further option lists, tried in turn when ``options`` has nothing close.
+    """
+    import difflib
+
+    if not isinstance(name, str):
+        return ""
+    for opts in (options, *more):
+        near = difflib.get_close_matches(name, [str(o) for o in opts], n=3)
+        if near:
+            return f" (did you mean {' or '.join(map(repr, near))}?)"
+    return ""
+
+
+def _shown(v):
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        return repr(v)
+    return repr(a.item()) if a.ndim == 0 else repr(a.tolist())
+
+
+def check_number(owner: str, field: str, v, *, low=None, strict=False, inf_ok=False, what: str = "") -> None:
+    """Raise :func:`bad_field` unless ``v`` (a number or an array of numbers) is valid.
+
+    NaN is never valid; infinities only with ``inf_ok``; ``low``: the bound, ``v > low``
+    (``strict``) or ``v >= low``. ``what`` names the quantity in the message (``"a mass, kg"``).
+    Traced values (inside ``jit`` / ``vmap`` / ``grad``) are not checked.
+    """
+    import jax
+
+    if any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(v)):
+        return
+    note = f" ({what})" if what else ""
+    try:
+        a = np.asarray(v, float)
+    except (TypeError, ValueError):
+        raise bad_field(owner, field, f"expected a number{note}, got {v!r}") from None
+    if np.any(np.isnan(a)) or (not inf_ok and np.any(np.isinf(a))):
+        raise bad_field(owner, field, f"expected a finite number{note}, got {_shown(v)}")
+    if low is not None and np.any(a <= low if strict else a < low):
+        raise bad_field(owner, field, f"expected {'>' if strict else '>='} {low:g}{note}, got {_shown(v)}")
+
+
+def positive(owner: str, field: str, v, what: str = "", *, inf_ok=False) -> None:
+    """:func:`check_number` with ``v > 0`` (a mass, an inertia, a time constant, a length)."""
+    check_number(owner, field, v, low=0.0, strict=True, inf_ok=inf_ok, what=what)
+
+
+def nonnegative(owner: str, field: str, v, what: str = "", *, inf_ok=False) -> None:
+    """:func:`check_number` with ``v >= 0`` (a damping, a delay, a hysteresis, a noise std)."""
+    check_number(owner, field, v, low=0.0, inf_ok=inf_ok, what=what)
+
+
+def finite(owner: str, field: str, v, what: str = "", *, inf_ok=False) -> None:
+    """:func:`check_number` with no bound: a number, not NaN (nor infinite unless ``inf_ok``)."""
+    check_number(owner, field, v, inf_ok=inf_ok, what=what)
+
+
+def ordered(owner: str, field: str, lo, hi, names=("lo", "hi")) -> None:
+    """Raise :func:`bad_field` unless ``lo < hi`` everywhere (a saturation range, output limits)."""
+    import jax
+
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((lo, hi))):
+        return
+    a, b = np.asarray(lo, float), np.asarray(hi, float)
+    if np.any(~(a < b)):
+        raise bad_field(owner, field, f"expected {names[0]} < {names[1]}, got {_shown(lo)} and {_shown(hi)}")
 
 
 SECTIONS = ("plant", "controller", "element", "reference", "disturbance")
@@ -151,6 +238,7 @@ def context_names(factory) -> tuple[str, ...]:
 
 
 def _msg(where, key, text):
+    key = key if str(key).isprintable() else repr(key)  # a key with a newline keeps the message one line
     return f"{where}: {key}: {text}" if where else f"{key}: {text}"
 
 
@@ -163,8 +251,8 @@ def check_value(where: str, key: str, typ, v) -> None:
         if not isinstance(v, bool):
             raise ConfigError(_msg(where, key, f"expected true or false, got {v!r}"))
     elif typ is int:
-        if not isinstance(v, int) or isinstance(v, bool):
-            raise ConfigError(_msg(where, key, f"expected an integer, got {v!r}"))
+        if not isinstance(v, int) or isinstance(v, bool) or abs(v) >= 2**31:
+            raise ConfigError(_msg(where, key, f"expected an integer (int32), got {v!r}"))
     elif typ is str:
         if not isinstance(v, str):
             raise ConfigError(_msg(where, key, f"expected a string, got {v!r}"))
@@ -284,7 +372,8 @@ class Kind:
                 check_value(where, f"{label}.{key}", fields[key].type, v)
             elif not open_ or key in CONTEXT:
                 allowed = ", ".join(fields)
-                msg = f"{self.section} kind {self.name!r} has no field {key!r}; allowed: {allowed}"
+                hint = did_you_mean(key, fields)
+                msg = f"{self.section} kind {self.name!r} has no field {key!r}{hint}; allowed: {allowed}"
                 raise ConfigError(_msg(where, f"{label}.{key}", msg))
             kwargs[key] = v
         for name in context_names(factory):
@@ -292,10 +381,22 @@ class Kind:
                 kwargs[name] = context[name]
         try:
             return factory(**kwargs)
-        except ConfigError:
-            raise
+        except ConfigError as exc:
+            if exc.field is None:
+                raise
+            # A factory's own parameter: the same words under the task's file and dotted key.
+            raise relabel(exc, where, label) from None
         except (ValueError, TypeError) as exc:
             raise ConfigError(f"{where}: [{label}]: {exc}" if where else f"[{label}]: {exc}") from exc
+
+
+def relabel(exc: ConfigError, where: str, label: str) -> ConfigError:
+    """``exc`` of a factory's parameter (:func:`bad_field`) as ``"where: label.field: detail"``."""
+    if exc.field is None:
+        return exc
+    out = ConfigError(_msg(where, f"{label}.{exc.field}", exc.detail))
+    out.field, out.detail = exc.field, exc.detail
+    return out
 
 
 _KINDS: dict[str, dict[str, Kind]] = {s: {} for s in SECTIONS}
@@ -411,16 +512,24 @@ __all__ = [
     "ConfigError",
     "Field",
     "Kind",
+    "bad_field",
+    "check_number",
     "check_value",
     "context_names",
+    "did_you_mean",
+    "finite",
     "kinds",
     "load",
     "lookup",
+    "nonnegative",
+    "ordered",
+    "positive",
     "register",
     "register_controller",
     "register_disturbance",
     "register_element",
     "register_plant",
     "register_reference",
+    "relabel",
     "unregister",
 ]

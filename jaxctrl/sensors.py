@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxctrl import _surrogate as sg
+from jaxctrl import registry as _R
 from jaxctrl._types import Element
 from jaxctrl.actuators import delay as _delay_element
 from jaxctrl.actuators import quantization as _quantization
@@ -55,6 +56,7 @@ def seeds(seed: int, n: int) -> jnp.ndarray:
 
 def bias(value=0.0) -> Element:
     """``y + bias``; params ``{"bias": value}`` (scalar or ``(ny,)``)."""
+    _R.finite("bias", "bias", value)
 
     def apply(p, s, x, dt):
         return x + p["bias"], s
@@ -67,6 +69,7 @@ def noise(std=0.01, seed: int = 0) -> Element:
 
     ``seed`` is an int32 leaf (vmap it for independent environments; do not differentiate it).
     """
+    _R.nonnegative("noise", "noise_std", std, "a standard deviation")
 
     def init(p, x0):
         return jnp.zeros((), jnp.int32)
@@ -90,6 +93,7 @@ def lowpass(tau=0.01) -> Element:
     ``y_f <- y_f + (1 - exp(-dt / tau)) (y - y_f)``; it starts settled on its first input;
     ``tau = 0`` passes the signal through. Params ``{"lowpass": tau}``.
     """
+    _R.nonnegative("lowpass", "lowpass", tau, "a time constant, s")
 
     def init(p, x0):
         x0 = _f(x0)
@@ -123,6 +127,7 @@ def sample_hold(period=0.01) -> Element:
     Sample ``j`` is taken at the first call with ``t >= j * period``; ``period`` no larger than
     the call period samples every call. Params ``{"sample_period": period}``.
     """
+    _R.nonnegative("sample_hold", "sample_period", period, "s")
 
     def init(p, x0):
         x0 = _f(x0)

@@ -22,8 +22,14 @@ def _arr(x, dtype=None):
     return jnp.asarray(x, dtype=dtype if dtype is not None else jnp.result_type(float))
 
 
+def _finite(kind, **values):
+    for name, v in values.items():
+        _registry.finite(kind, name, v)
+
+
 def constant(value=0.0) -> Signal:
     """``s(t) = value``."""
+    _registry.finite("constant", "value", value)
 
     def fn(p, t):
         del t
@@ -34,6 +40,7 @@ def constant(value=0.0) -> Signal:
 
 def step(value=1.0, start=0.0, initial=0.0) -> Signal:
     """``s(t) = initial`` before ``start`` (s), ``value`` from then on."""
+    _finite("step", value=value, start=start, initial=initial)
 
     def fn(p, t):
         return jnp.atleast_1d(jnp.where(t >= p["start"], p["value"], p["initial"]))
@@ -43,6 +50,7 @@ def step(value=1.0, start=0.0, initial=0.0) -> Signal:
 
 def ramp(slope=1.0, start=0.0, offset=0.0) -> Signal:
     """``s(t) = offset + slope * max(t - start, 0)``; ``slope`` in units/s."""
+    _finite("ramp", slope=slope, start=start, offset=offset)
 
     def fn(p, t):
         return jnp.atleast_1d(p["offset"] + jnp.where(t >= p["start"], p["slope"] * (t - p["start"]), 0.0))
@@ -52,6 +60,7 @@ def ramp(slope=1.0, start=0.0, offset=0.0) -> Signal:
 
 def sine(amplitude=1.0, frequency=1.0, offset=0.0, phase=0.0) -> Signal:
     """``s(t) = offset + amplitude * sin(2 pi frequency t + phase)``; ``frequency`` in Hz."""
+    _finite("sine", amplitude=amplitude, frequency=frequency, offset=offset, phase=phase)
 
     def fn(p, t):
         return jnp.atleast_1d(
@@ -75,8 +84,8 @@ def circle(radius=1.0, speed=1.0, center=(0.0, 0.0), phase=0.0) -> Signal:
     ``center`` (2,) (m), ``phase`` (rad, the angle at ``t = 0``). The reference velocity is
     tangent to the circle, so its heading is ``a + pi / 2`` (``speed > 0``).
     """
-    if not float(radius) > 0.0:
-        raise ValueError(f"circle: radius must be > 0, got {radius!r}")
+    _registry.positive("circle", "radius", radius, "m")
+    _finite("circle", speed=speed, center=center, phase=phase)
 
     def fn(p, t):
         a = p["phase"] + p["speed"] * t / p["radius"]
@@ -97,6 +106,15 @@ def noise(std=1.0, seed=0, period=0.01, mean=0.0, channels=1) -> Signal:
     gives the same signal bit for bit, and a vmap over ``seed`` gives independent draws.
     ``seed`` is an integer leaf (differentiate with respect to other leaves only).
     """
+    _registry.nonnegative("noise", "std", std, "a standard deviation")
+    _registry.positive("noise", "period", period, "s")
+    _registry.finite("noise", "mean", mean)
+    whole = (isinstance(channels, int) and not isinstance(channels, bool)) or (
+        isinstance(channels, float) and channels.is_integer()
+    )
+    if not whole or channels < 1:
+        raise _registry.bad_field("noise", "channels", f"expected a positive integer, got {channels!r}")
+    channels = int(channels)
 
     def fn(p, t):
         k = jnp.floor(t / p["period"] + 1e-6).astype(jnp.int32)
@@ -111,6 +129,19 @@ def noise(std=1.0, seed=0, period=0.01, mean=0.0, channels=1) -> Signal:
         "mean": _arr(mean),
     }
     return Signal(fn, params, "noise")
+
+
+def broadcast(signal: Signal, n: int) -> Signal:
+    """``signal`` with its one channel applied to each of ``n`` channels (the same params).
+
+    A scalar reference for an arm (``value = 0.5`` for every joint): the metrics then follow
+    every joint, and the params (``reference.value``) stay the one number.
+    """
+
+    def fn(p, t):
+        return jnp.broadcast_to(signal.value(p, t), (n,))
+
+    return Signal(fn, signal.params, signal.kind)
 
 
 def sample(signal: Signal, params, t) -> RefSample:

@@ -27,8 +27,10 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import jax.numpy as jnp
+import numpy as np
 
 from jaxctrl import _delay
+from jaxctrl import registry as _R
 from jaxctrl._types import Controller
 
 
@@ -57,6 +59,8 @@ def predictor(inner: Controller, lag=0.0, rate_filter=0.0, kind: str = "predicto
       lag: ``t2 - t1`` in s: measurement delay plus actuation delay (plus any plant dead time).
       rate_filter: time constant (s) of the first-order filter on the rate estimate (0: none).
     """
+    _R.nonnegative(kind, "lag", lag, "s")
+    _R.nonnegative(kind, "rate_filter", rate_filter, "a time constant, s")
     params = _merge(kind, inner, {"lag": _f(lag), "rate_filter": _f(rate_filter)})
 
     def init(p, y0):
@@ -98,12 +102,17 @@ def smith(
       period: the controller period ``h`` in s (sizes the model's delay line).
       max_delay: largest ``model_delay`` the line must hold (default ``model_delay``).
     """
+    _R.finite(kind, "model_gain", model_gain)
+    _R.positive(kind, "model_tau", model_tau, "a time constant, s")
+    _R.nonnegative(kind, "model_delay", model_delay, "a dead time, s")
+    if np.ndim(model_delay):
+        raise _R.bad_field(kind, "model_delay", f"expected one number (s), got {np.asarray(model_delay).tolist()}")
     L = float(model_delay)
+    if max_delay is not None:
+        _R.nonnegative(kind, "max_delay", max_delay, "s")
     max_delay = L if max_delay is None else float(max_delay)
-    if L < 0 or max_delay < L:
-        raise ValueError(f"smith: need 0 <= model_delay <= max_delay, got {L}, {max_delay}")
-    if not float(model_tau) > 0:
-        raise ValueError(f"smith: model_tau must be > 0, got {model_tau}")
+    if max_delay < L:
+        raise _R.bad_field(kind, "max_delay", f"expected >= model_delay = {L:g} s, got {max_delay:g}")
     length = _delay.buffer_length(max_delay, period)
     built = float(period)
     params = _merge(

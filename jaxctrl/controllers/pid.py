@@ -41,6 +41,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 
 from jaxctrl import _surrogate as sg
+from jaxctrl import registry as _R
 from jaxctrl._static import known_unbounded, known_zero
 from jaxctrl._types import Controller
 
@@ -68,7 +69,30 @@ def _f(x):
 
 def _check(name, value, allowed):
     if value not in allowed:
-        raise ValueError(f"pid: {name} must be one of {allowed}, got {value!r}")
+        raise _R.bad_field("pid", name, f"expected one of {allowed}, got {value!r}{_R.did_you_mean(value, allowed)}")
+
+
+def check_numbers(kind: str, values: dict) -> None:
+    """Validate a PID's numeric settings (gains finite; limits, filters, times as the law needs)."""
+    rules = {
+        "derivative_filter": ("nonnegative", "a time constant, s"),
+        "tracking_gain": ("nonnegative", "1/s"),
+        "reset_threshold": ("nonnegative", "units of r"),
+        "Td": ("nonnegative", "s"),
+    }
+    for name, v in values.items():
+        if v is None:
+            continue
+        if name == "Ti":
+            _R.positive(kind, name, v, "s; inf disables the integral", inf_ok=True)
+        elif name in ("u_min", "u_max"):
+            _R.finite(kind, name, v, "inf for no limit", inf_ok=True)
+        elif name in rules:
+            getattr(_R, rules[name][0])(kind, name, v, rules[name][1])
+        else:
+            _R.finite(kind, name, v)
+    if values.get("u_min") is not None and values.get("u_max") is not None:
+        _R.ordered(kind, "u_max", values["u_min"], values["u_max"], ("u_min", "u_max"))
 
 
 def windup_increment(mode: str, p, d_int, v, u, kp, ki, h):
@@ -137,6 +161,26 @@ def pid(
     the output clip.
     """
     sg.check(gradient, "pid")
+    check_numbers(
+        kind,
+        dict(
+            kp=kp,
+            ki=ki,
+            kd=kd,
+            K=K,
+            Ti=Ti,
+            Td=Td,
+            derivative_filter=derivative_filter,
+            b_weight=b_weight,
+            c_weight=c_weight,
+            u_bias=u_bias,
+            u_min=u_min,
+            u_max=u_max,
+            tracking_gain=tracking_gain,
+            feedforward_gain=feedforward_gain,
+            reset_threshold=reset_threshold,
+        ),
+    )
     _check("form", form, FORMS)
     _check("derivative_on", derivative_on, DERIVATIVE_ON)
     _check("anti_windup", anti_windup, ANTI_WINDUP)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxctrl import _surrogate as sg
+from jaxctrl import registry as _R
 from jaxctrl._types import Controller
 
 ON_WHEN = ("below", "above")  # bang_bang: ON when the output is below / above the band
@@ -52,6 +54,9 @@ def bang_bang(
     """
     if on_when not in ON_WHEN:
         raise ValueError(f"bang_bang: on_when must be 'below' or 'above', got {on_when!r}")
+    _R.finite("bang_bang", "u_on", u_on)
+    _R.finite("bang_bang", "u_off", u_off)
+    _R.nonnegative("bang_bang", "hysteresis", hysteresis, "half-width of the band, units of y")
     sg.check(gradient, "bang_bang")
     params = {"u_on": _f(u_on), "u_off": _f(u_off), "hysteresis": _f(hysteresis)}
 
@@ -85,6 +90,9 @@ def nonlinear_p(k=1.0, law: str = "sqrt", scale=1.0, u_bias=0.0) -> Controller:
     """
     if law not in LAWS:
         raise ValueError(f"nonlinear_p: law must be 'sqrt' or 'tanh', got {law!r}")
+    _R.finite("nonlinear_p", "k", k)
+    _R.positive("nonlinear_p", "scale", scale, "units of e")
+    _R.finite("nonlinear_p", "u_bias", u_bias)
     params = {"k": _f(k), "scale": _f(scale), "u_bias": _f(u_bias)}
 
     def init(p, y0):
@@ -111,6 +119,8 @@ def habituation(kp=1.0, kh=0.1, u_bias=0.0) -> Controller:
     ``delta' = kh (y - s)``: a persistent error is slowly accepted instead of fought, so the
     effort against a constant load decays (``kh << kp``).
     """
+    for name, v in (("kp", kp), ("kh", kh), ("u_bias", u_bias)):
+        _R.finite("habituation", name, v)
     params = {"kp": _f(kp), "kh": _f(kh), "u_bias": _f(u_bias)}
 
     def init(p, y0):
@@ -131,6 +141,11 @@ def wall_follower(k1=1.0, k2=1.0, v0=1.0) -> Controller:
     wall: a damped spring, critically damped at ``k1 = 2 sqrt(k2)``. ``y = [distance, heading]``.
     ``v0`` must match the plant's speed.
     """
+    _R.finite("wall_follower", "k1", k1)
+    _R.finite("wall_follower", "k2", k2)
+    _R.finite("wall_follower", "v0", v0, "the unicycle's speed")
+    if not isinstance(v0, jax.core.Tracer) and np.any(np.asarray(v0, float) == 0):
+        raise _R.bad_field("wall_follower", "v0", "expected a non-zero speed (the law divides by v0), got 0.0")
     params = {"k1": _f(k1), "k2": _f(k2), "v0": _f(v0)}
 
     def init(p, y0):

@@ -6,6 +6,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
+from jaxctrl import registry as _R
 from jaxctrl._types import Controller
 
 # Reference speed (m/s) below which its heading and yaw rate are undefined: the heading error is
@@ -67,6 +68,10 @@ def dubins_tracking(kp=5.0, kd=5.0, k_theta=5.0, k_omega=5.0, m=1.0, J=1.0) -> C
     The controller reads ``y = [px, py, theta, v, omega]`` (5,) (m, m, rad, m/s, rad/s) and
     returns ``u = [F, M]`` (2,) (N, N m).
     """
+    for name, v in (("kp", kp), ("kd", kd), ("k_theta", k_theta), ("k_omega", k_omega)):
+        _R.finite("dubins_tracking", name, v)
+    _R.positive("dubins_tracking", "m", m, "a mass, kg")
+    _R.positive("dubins_tracking", "J", J, "an inertia, kg m^2")
     params = {"kp": _f(kp), "kd": _f(kd), "k_theta": _f(k_theta), "k_omega": _f(k_omega), "m": _f(m), "J": _f(J)}
 
     def init(p, y0):

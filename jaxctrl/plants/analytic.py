@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxctrl import _surrogate as sg
+from jaxctrl import registry as _R
 from jaxctrl._types import Plant
 from jaxctrl.plants import _integrators as integ
 from jaxctrl.plants import _state as _st
@@ -39,6 +40,13 @@ from jaxctrl.plants import _state as _st
 
 def _f(x):
     return jnp.asarray(x, dtype=jnp.result_type(float))
+
+
+def _checks(kind, **rules):
+    """Validate a factory's physical parameters: ``name=(value, rule, what)``, rule one of
+    ``"positive"`` (> 0), ``"nonnegative"`` (>= 0) or ``"finite"``; raises :class:`ConfigError`."""
+    for name, (value, rule, what) in rules.items():
+        getattr(_R, rule)(kind, name, value, what)
 
 
 def ode_plant(
@@ -222,6 +230,7 @@ def _first(p, x):
 
 def first_order(a=-1.0, b=1.0, x0=0.0, integrator="rk4") -> Plant:
     """``dx/dt = a x + b (u + d)``: a tank, or a velocity-controlled joint (``a = 0``)."""
+    _checks("first_order", a=(a, "finite", ""), b=(b, "finite", ""), x0=(x0, "finite", "initial state"))
 
     def linear(p):
         return (jnp.reshape(p["a"], (1, 1)), jnp.reshape(p["b"], (1, 1)), jnp.ones((1, 1)), jnp.zeros((1, 1)))
@@ -239,8 +248,8 @@ def _friction_params(params, coulomb, static, friction):
     """Add ``coulomb`` / ``static`` to ``params`` if friction is on (auto: either non-zero)."""
     on = (float(coulomb) != 0.0 or float(static) != 0.0) if friction is None else bool(friction)
     if on:
-        if float(coulomb) < 0 or float(static) < 0:
-            raise ValueError(f"friction: coulomb and static must be >= 0, got coulomb = {coulomb}, static = {static}")
+        _R.nonnegative("friction", "coulomb", coulomb, "sliding friction")
+        _R.nonnegative("friction", "static", static, "breakaway friction")
         if float(static) and float(static) < float(coulomb):
             raise ValueError(f"friction: static ({static}) must be >= coulomb ({coulomb}): it is the breakaway force")
         params = {**params, "coulomb": _f(coulomb), "static": _f(static)}
@@ -307,6 +316,12 @@ def double_integrator(
     """``m x'' + b x' = u + d`` (acceleration control: a rocket, a mass pushed by a force).
 
     ``b`` is viscous friction (default 0: the ideal double integrator)."""
+    _checks(
+        "double_integrator",
+        m=(m, "positive", "a mass"),
+        b=(b, "nonnegative", "a viscous damping"),
+        x0=(x0, "finite", "initial state"),
+    )
     params, on = _friction_params({"m": _f(m), "b": _f(b), "x0": _f(x0) * jnp.ones(2)}, coulomb, static, friction)
     return _second_order(
         "double_integrator", params, lambda p: (p["m"], p["b"], 0.0), integrator, on, gradient, gradient_width
@@ -327,6 +342,13 @@ def mass_spring_damper(
     gradient_width=0.1,
 ) -> Plant:
     """``m x'' + b x' + k x = u + d``; natural frequency ``sqrt(k/m)``, damping ``b / (2 sqrt(k m))``."""
+    _checks(
+        "mass_spring_damper",
+        m=(m, "positive", "a mass"),
+        b=(b, "nonnegative", "a damping"),
+        k=(k, "finite", "a stiffness"),
+        x0=(x0, "finite", "initial state"),
+    )
     params = {"m": _f(m), "b": _f(b), "k": _f(k), "x0": _f(x0) * jnp.ones(2)}
     params, on = _friction_params(params, coulomb, static, friction)
     return _second_order(
@@ -353,6 +375,14 @@ def pendulum(
     gradient_width=0.1,
 ) -> Plant:
     """``m l^2 theta'' + b theta' + m g l sin(theta) = u + d``; ``theta = 0`` hangs down."""
+    _checks(
+        "pendulum",
+        m=(m, "positive", "a mass"),
+        l=(l, "positive", "a link length"),
+        b=(b, "nonnegative", "a damping"),
+        g=(g, "finite", "gravity"),
+        x0=(x0, "finite", "initial state"),
+    )
 
     def f(p, x, u, d):
         ml2 = p["m"] * p["l"] ** 2
@@ -382,6 +412,13 @@ def single_joint(
     ``gravity_torque = m g r`` of the link and its load; ``theta = 0`` is horizontal, where
     gravity loads the joint most; ``gravity_torque = 0`` is motion in a horizontal plane.
     """
+    _checks(
+        "single_joint",
+        inertia=(inertia, "positive", "an inertia"),
+        damping=(damping, "nonnegative", "a damping"),
+        gravity_torque=(gravity_torque, "finite", ""),
+        x0=(x0, "finite", "initial state"),
+    )
 
     def f(p, x, u, d):
         acc = (u[0:1] + d[0:1] - p["damping"] * x[1] - p["gravity_torque"] * jnp.cos(x[0])) / p["inertia"]
@@ -406,6 +443,14 @@ def cart_slope(m=1000.0, drag=50.0, slope=0.0, g=9.81, x0=(0.0, 0.0), integrator
 
     ``u`` is the traction force (N), ``slope`` the road angle (rad, positive uphill).
     """
+    _checks(
+        "cart_slope",
+        m=(m, "positive", "a mass"),
+        drag=(drag, "nonnegative", "a damping"),
+        slope=(slope, "finite", "rad"),
+        g=(g, "finite", "gravity"),
+        x0=(x0, "finite", "initial state"),
+    )
 
     def f(p, x, u, d):
         acc = (u[0:1] + d[0:1] - p["drag"] * x[1] - p["m"] * p["g"] * jnp.sin(p["slope"])) / p["m"]
@@ -422,6 +467,12 @@ def hvac(heat_rate=4.0, cool_rate=8.0, x0=20.0, integrator="rk4") -> Plant:
 
     ``u = 1`` is the air conditioner ON. The disturbance is a heat load added to ``dT/dt``.
     """
+    _checks(
+        "hvac",
+        heat_rate=(heat_rate, "finite", ""),
+        cool_rate=(cool_rate, "finite", ""),
+        x0=(x0, "finite", "initial state"),
+    )
 
     def f(p, x, u, d):
         return (p["heat_rate"] - p["cool_rate"] * jnp.clip(u[0:1], 0.0, 1.0) + d[0:1],)
@@ -435,6 +486,7 @@ def unicycle(v0=1.0, x0=(0.0, 1.0, 0.0), integrator="rk4") -> Plant:
 
     Input: turn rate (rad/s). Outputs: distance to the wall ``y`` and heading ``h`` (rad).
     """
+    _checks("unicycle", v0=(v0, "finite", "speed"), x0=(x0, "finite", "initial state"))
 
     def f(p, x, u, d):
         h = x[2]

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxctrl import _delay
+from jaxctrl import registry as _R
 from jaxctrl._types import Plant
 from jaxctrl.plants import _integrators as integ
 from jaxctrl.plants import _state as _st
@@ -33,10 +34,15 @@ def _f(x):
 
 
 def _lti_plant(linear, params, *, n, nu, ny, kind, integrator, discrete=False, dt=None, max_delay=None):
+    _R.nonnegative(kind, "delay", params.get("delay", 0.0), "a dead time, s")
+    if np.ndim(params.get("delay", 0.0)):
+        raise _R.bad_field(kind, "delay", f"expected one number (s), got {np.asarray(params['delay']).tolist()}")
     delay = float(np.asarray(params.get("delay", 0.0)))
+    if max_delay is not None:
+        _R.nonnegative(kind, "max_delay", max_delay, "s")
     max_delay = delay if max_delay is None else float(max_delay)
     if max_delay < delay:
-        raise ValueError(f"plant {kind!r}: delay {delay} exceeds max_delay {max_delay}")
+        raise _R.bad_field(kind, "max_delay", f"expected >= delay = {delay:g} s, got {max_delay:g}")
     has_delay = max_delay > 0.0
     if has_delay and dt is None:
         raise ValueError(f"plant {kind!r}: a dead time needs the physics step: pass dt=... to size the buffer")
@@ -141,16 +147,26 @@ def transfer_function(num=(1.0,), den=(1.0, 1.0), delay=0.0, *, dt=None, max_del
       delay: dead time in s (needs ``dt``).
       dt: physics step used to size the delay buffer.
     """
+    kind = "transfer_function"
+    for name, c in (("num", num), ("den", den)):
+        _R.finite(kind, name, c, "polynomial coefficients, highest power first")
+        if np.ndim(c) > 1:
+            raise _R.bad_field(kind, name, f"expected a list of numbers, got {np.asarray(c).tolist()}")
     num_a, den_a = np.atleast_1d(np.asarray(num, float)), np.atleast_1d(np.asarray(den, float))
     if den_a.size < 2:
-        raise ValueError(f"transfer_function: den needs order >= 1 (got {den_a.tolist()}); a pure gain has no state")
+        raise _R.bad_field(kind, "den", f"expected order >= 1 (got {den_a.tolist()}); a pure gain has no state")
     if den_a[0] == 0:
-        raise ValueError(f"transfer_function: leading coefficient of den must be non-zero, got {den_a.tolist()}")
-    if num_a.size > den_a.size:
-        raise ValueError(
-            f"transfer_function: improper (len(num) = {num_a.size} > len(den) = {den_a.size}); "
-            "only strictly proper or bi-proper systems can be simulated"
+        raise _R.bad_field(kind, "den", f"expected a non-zero leading coefficient, got {den_a.tolist()}")
+    if num_a.size > den_a.size and np.any(num_a[: num_a.size - den_a.size] != 0):
+        deg_n = num_a.size - 1 - int(np.argmax(num_a != 0))
+        raise _R.bad_field(
+            kind,
+            "num",
+            f"improper: deg num = {deg_n} > deg den = {den_a.size - 1}; "
+            "expected a strictly proper or bi-proper transfer function (len(num) <= len(den))",
         )
+    if num_a.size > den_a.size:  # leading zeros only: the same proper transfer function
+        num_a = num_a[num_a.size - den_a.size :]
     n = den_a.size - 1
     params = {"num": _f(num_a), "den": _f(den_a), "delay": _f(delay), "x0": jnp.zeros(n)}
 
@@ -167,12 +183,23 @@ def state_space(A, B, C, D=None, *, discrete=False, delay=0.0, dt=None, max_dela
 
     A discrete plant advances once per physics step: its sample time is the simulation ``dt``.
     """
+    kind = "state_space"
+    mats = {"A": A, "B": B, "C": C} if D is None else {"A": A, "B": B, "C": C, "D": D}
+    for name, M in mats.items():
+        try:
+            a = np.asarray(M, float)
+        except (TypeError, ValueError):  # ragged rows
+            raise _R.bad_field(kind, name, f"expected a matrix (a list of equal-length rows), got {M!r}") from None
+        if a.ndim > 2 or a.size == 0:
+            raise _R.bad_field(kind, name, f"expected a non-empty matrix (a list of rows), got {a.tolist()}")
+        _R.finite(kind, name, a)
     A_, B_, C_ = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C))
     n, nu, ny = A_.shape[0], B_.shape[1], C_.shape[0]
     D_ = np.zeros((ny, nu)) if D is None else np.atleast_2d(np.asarray(D, float))
     for name, M, shape in (("A", A_, (n, n)), ("B", B_, (n, nu)), ("C", C_, (ny, n)), ("D", D_, (ny, nu))):
         if M.shape != shape:
-            raise ValueError(f"state_space: {name} has shape {M.shape}, expected {shape} (n={n}, nu={nu}, ny={ny})")
+            sizes = f"n = {n} states, nu = {nu} inputs, ny = {ny} outputs"
+            raise _R.bad_field(kind, name, f"has shape {M.shape}, expected {shape} ({sizes})")
     params = {"A": _f(A_), "B": _f(B_), "C": _f(C_), "D": _f(D_), "delay": _f(delay), "x0": jnp.zeros(n)}
 
     def linear(p):
@@ -194,6 +221,8 @@ def state_space(A, B, C, D=None, *, discrete=False, delay=0.0, dt=None, max_dela
 
 def fopdt(gain=1.0, tau=1.0, delay=0.0, *, dt=None, max_delay=None, integrator="rk4") -> Plant:
     """First order plus dead time: ``G(s) = gain exp(-delay s) / (tau s + 1)``."""
+    _R.finite("fopdt", "gain", gain)
+    _R.positive("fopdt", "tau", tau, "a time constant, s")
     params = {"gain": _f(gain), "tau": _f(tau), "delay": _f(delay), "x0": jnp.zeros(1)}
 
     def linear(p):

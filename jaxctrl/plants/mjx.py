@@ -46,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxctrl import registry as _R
 from jaxctrl._types import Plant
 from jaxctrl.registry import ConfigError
 
@@ -516,6 +517,9 @@ class Arm:
         return d.site_xpos[self.site]
 
     def plant(self, **params) -> Plant:
+        for key, (rule, what) in _PHYSICAL_RULES.items():
+            if params.get(key) is not None:
+                getattr(_R, rule)("mjx_arm", key, params[key], what)
         return Plant(
             init=self.init,
             step=self.step,
@@ -529,12 +533,32 @@ class Arm:
         )
 
 
+_PHYSICAL_RULES = {
+    "payload_mass": ("nonnegative", "a mass, kg"),
+    "payload_com": ("finite", "m"),
+    "payload_radius": ("positive", "a length, m"),
+    "link_mass": ("positive", "a mass, kg"),
+    "damping": ("nonnegative", "a joint damping, N m s/rad"),
+    "armature": ("nonnegative", "a rotor inertia, kg m^2"),
+    "frictionloss": ("nonnegative", "a dry friction, N m"),
+    "gravity": ("finite", "m/s^2"),
+}
+
+
+class MJCFError(ValueError):
+    """MuJoCo could not compile an MJCF file; the message names the file and MuJoCo's reason."""
+
+
 def load(model: str = "arm2", task_dir: Path | None = None):
-    """Compile a built-in model name or an MJCF path with C MuJoCo."""
+    """Compile a built-in model name or an MJCF path with C MuJoCo (:class:`MJCFError` if it fails)."""
     import mujoco
 
     path = resolve_model(model, task_dir)
-    return mujoco.MjModel.from_xml_path(str(path))
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as exc:  # MuJoCo's compiler or XML parser: "XML Error: ..." / "Error: ..."
+        reason = " ".join(str(exc).split())
+        raise MJCFError(f"MuJoCo could not compile {path}: {reason}") from exc
 
 
 def mjx_arm(
@@ -607,15 +631,19 @@ def from_task(*, sim, dt, task_dir, where, **table) -> Plant:
         err("site", f"expected a site name, got {site!r}")
     try:
         mj = load(model, task_dir)
-    except ValueError as exc:
+    except ValueError as exc:  # no such file, or MuJoCo's compiler error (MJCFError) naming the file
         err("model", str(exc))
-    except Exception as exc:  # MuJoCo's compiler error
-        err("model", f"MuJoCo could not compile {model!r}: {exc}")
+    except Exception as exc:  # anything else from MuJoCo, or MuJoCo missing
+        err("model", f"MuJoCo could not compile {model!r}: {type(exc).__name__}: {exc}")
     phys = {k: table[k] for k in PHYSICAL if k in table}
     try:
         arm = Arm(mj, name=model, outputs=tuple(outputs), site=site, frictionloss=phys.get("frictionloss"))
         arm.substeps(dt)
         return arm.plant(**phys)
+    except ConfigError as exc:
+        if exc.field is None:
+            raise
+        raise _R.relabel(exc, where, "plant") from None
     except ValueError as exc:
         raise ConfigError(f"{where}: [plant]: {exc}") from exc
 

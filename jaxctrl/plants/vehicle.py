@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from jaxctrl import registry as _R
 from jaxctrl._types import Plant
 from jaxctrl.plants import _state as _st
 from jaxctrl.plants.analytic import ode_plant
@@ -38,6 +39,9 @@ def dubins_car(m=1.0, J=1.0, x0=(0.0, 0.0, 0.0, 0.0, 0.0), integrator="rk4") -> 
     ``integrator``: ``"rk4"`` (default) or ``"euler"`` (the plant is neither mechanical in the
     ``[q, v]`` sense nor linear, so ``semi_implicit`` and ``zoh`` do not apply).
     """
+    _R.positive("dubins_car", "m", m, "a mass, kg")
+    _R.positive("dubins_car", "J", J, "an inertia, kg m^2")
+    _R.finite("dubins_car", "x0", x0, "initial state")
 
     def f(p, x, u, d):
         theta, v, omega = x[2], x[3], x[4]
