@@ -48,7 +48,7 @@ from jaxctrl.loop import (
 from jaxctrl.loop import Drift as _Drift
 from jaxctrl.loop import Schedule as _Schedule
 from jaxctrl.plants._integrators import INTEGRATORS
-from jaxctrl.registry import ConfigError
+from jaxctrl.registry import ConfigError, did_you_mean
 
 # A task file or override is invalid; the message names the file and key. The registry's
 # ConfigError itself, so that plants and controllers raise it without importing this module.
@@ -242,7 +242,138 @@ class Task(Experiment):
 
 
 def _err(where, key, msg):
-    raise TaskError(f"{where}: {key}: {msg}")
+    raise TaskError(R._msg(where, key, msg))
+
+
+def _relabel(exc: ConfigError, where, label) -> ConfigError:
+    """A library :class:`ConfigError` as the task's: ``where: label.field: ...`` (or ``[label]``)."""
+    if exc.field is not None:
+        return R.relabel(exc, where, label)
+    return TaskError(f"{where}: [{label}]: {exc}")
+
+
+# Fields where an infinity means "no limit" (``u_max = inf``, ``Ti = inf``); NaN is never valid.
+INF_OK = {"u_min", "u_max", "Ti", "vmax", "saturation", "blowup", "rate_limit"}
+# Sections validated by their own commands; only NaN is refused here.
+_OWN_CHECKS = {"sweep", "tune"}
+
+
+def _largest() -> float:
+    """The largest finite number of the default float type (float32 unless x64 is on)."""
+    return float(np.finfo(jnp.result_type(float)).max)
+
+
+def _finite(where, node, key="", inf_ok=False, big=None):
+    """Refuse a NaN anywhere in the parsed task, an infinity outside :data:`INF_OK`, and a
+    number too large for the float type (it would become an infinity)."""
+    big = _largest() if big is None else big
+    if isinstance(node, bool):
+        return
+    if isinstance(node, int | float):
+        if isinstance(node, float) and (math.isnan(node) or (math.isinf(node) and not inf_ok)):
+            _err(where, key, f"expected a finite number, got {node!r}")
+        if math.isfinite(node) and abs(node) > big:
+            _err(where, key, f"expected a number of magnitude <= {big:.4g} (the float type's range), got {node!r}")
+    elif isinstance(node, dict):
+        for k, v in node.items():
+            sub = f"{key}.{k}" if key else str(k)
+            _finite(where, v, sub, inf_ok or k in INF_OK or (not key and k in _OWN_CHECKS), big)
+    elif isinstance(node, list):
+        for i, v in enumerate(node):
+            if isinstance(v, float) and (math.isnan(v) or (math.isinf(v) and not inf_ok)):
+                _err(where, key, f"expected finite numbers, got {v!r} at index {i} of {node!r}")
+            _finite(where, v, f"{key}[{i}]" if isinstance(v, dict) else key, inf_ok, big)
+
+
+# How a multi-output plant's outputs read, for messages; and the law written for it.
+_OUTPUTS = {"unicycle": "[y, h]", "dubins_car": "[px, py, th, v, w]"}
+_LAW_FOR = {"unicycle": "wall_follower", "dubins_car": "dubins_tracking"}
+_ARM_LAW = "use kind = 'joint_pid' (the PID per joint; 'pid' on an arm is the same law) or another arm controller"
+
+
+def _plant_io(plant) -> str:
+    """``"4 outputs (qpos[2], qvel[2]) and 2 inputs"``: the plant's signals, for messages."""
+    if plant.kind == "mjx_arm":
+        from jaxctrl.plants.mjx import arm_of
+
+        arm = arm_of(plant)
+        names = ", ".join(f"{k}[{sl.stop - sl.start}]" for k, sl in arm.slices.items())
+        return f"(model {arm.name!r}) has {plant.ny} outputs ({names}) and {plant.nu} inputs"
+    names = f" {_OUTPUTS[plant.kind]}" if plant.kind in _OUTPUTS else ""
+    return f"has {plant.ny} outputs{names} and {plant.nu} input{'s' if plant.nu != 1 else ''}"
+
+
+def _channels(signal: Signal) -> int:
+    import jax
+
+    out = jax.eval_shape(lambda p: signal.value(p, jnp.zeros(())), signal.params)
+    return int(np.prod(out.shape)) if out.ndim <= 1 else -1
+
+
+def _fit(where, plant, controller, ckind, reference, disturbance, dt, h):
+    """Check that the controller, reference and disturbance fit the plant; returns the
+    reference, a one-channel one applied to every channel where an arm controller asks."""
+    import jax
+
+    io = _plant_io(plant)
+    if controller.kind in CK.PER_CHANNEL and plant.ny > 1 and plant.ny != plant.nu:
+        if plant.kind == "mjx_arm":
+            hint = _ARM_LAW
+        elif plant.kind in _LAW_FOR:
+            hint = f"use the law written for it, kind = {_LAW_FOR[plant.kind]!r}"
+        else:
+            hint = "it needs one output per input (give C one row per input) or a law for this plant"
+        msg = f"{ckind!r} is a per-channel (SISO) law, u_i from r_i - y_i, but plant {plant.kind!r} {io}; {hint}"
+        _err(where, "controller.kind", msg)
+    try:
+        nr = _channels(reference)
+    except (ValueError, TypeError, IndexError) as exc:  # a reference whose params do not broadcast
+        _err(where, "reference", f"cannot be evaluated: {type(exc).__name__}: {str(exc).splitlines()[0]}")
+    want = getattr(controller.update, "reference_channels", None)
+    if want is not None:
+        if nr == 1 and want != 1:
+            reference = signals.broadcast(reference, want)
+        elif nr != want:
+            what = "one per joint, or one for every joint" if ckind != "osc" else "one per axis"
+            _err(where, "reference", f"expected {want} values ({what}) for {ckind!r}, got {nr}")
+    elif nr < 1 or nr > plant.ny:
+        _err(where, "reference", f"gives {nr} channels but plant {plant.kind!r} {io} (the metrics compare y[:nr])")
+    if disturbance is not None:
+        try:
+            nd = _channels(disturbance)
+        except (ValueError, TypeError, IndexError) as exc:
+            _err(where, "disturbance", f"cannot be evaluated: {type(exc).__name__}: {str(exc).splitlines()[0]}")
+        if nd not in (1, plant.nu):
+            _err(where, "disturbance", f"gives {nd} channels; expected 1 or {plant.nu} (one per plant input)")
+    if plant.costly_observe:  # MJX: the rollout traces it; the checks above cover the arm laws
+        return reference
+    # One controller update and one plant step, traced: a law that does not fit the plant
+    # stops here with a message, not in the middle of the rollout.
+    from jaxctrl.signals import sample
+
+    def one(pp, cp, rp):
+        pp = plant.prepare(pp, dt)
+        x = plant.init(pp)
+        y = plant.observe(pp, x)
+        ref = sample(reference, rp, jnp.zeros((), y.dtype))
+        c0 = controller.init(cp, y)
+        u, c1 = controller.update(cp, c0, ref, y, h)
+        x1 = plant.step(pp, x, jnp.broadcast_to(u, (plant.nu,)), jnp.zeros((plant.nu,), y.dtype), dt)
+        return u, (c0, x), (c1, x1)
+
+    try:
+        u, before, after = jax.eval_shape(one, plant.params, controller.params, reference.params)
+    except (ValueError, TypeError, IndexError) as exc:  # shapes that do not fit (a bug elsewhere propagates)
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        msg = f"{ckind!r} does not fit plant {plant.kind!r}, which {io}: {type(exc).__name__}: {first}"
+        _err(where, "controller.kind", msg)
+    shapes = [jax.tree.map(lambda a: (a.shape, a.dtype), t) for t in (before, after)]
+    if jax.tree.structure(before) != jax.tree.structure(after) or shapes[0] != shapes[1]:
+        _err(where, "controller", f"the state of {ckind!r} changes shape in an update (a gain's shape does not fit)")
+    if u.ndim > 1 or (u.ndim == 1 and u.shape[0] not in (1, plant.nu)):
+        msg = f"{ckind!r} gives {u.shape[0]} outputs, but plant {plant.kind!r} {io}"
+        _err(where, "controller.kind", msg)
+    return reference
 
 
 def param_path(config: dict, path: str, where: str = "task") -> tuple[str, ...]:
@@ -280,12 +411,13 @@ def apply_overrides(config: dict, overrides, where="task") -> dict:
             _err(where, item, "override must look like PATH=VALUE, e.g. controller.kp=2.0")
         path, text = item.split("=", 1)
         parts = path.strip().split(".")
-        if len(parts) != 2 or parts[0] not in SECTIONS:
-            _err(where, path, f"expected SECTION.FIELD with SECTION one of {SECTIONS[2:7]}")
+        if len(parts) != 2 or parts[0] not in SECTIONS[2:] or not parts[1]:
+            hint = did_you_mean(parts[0], SECTIONS[2:])
+            _err(where, path, f"--set: expected SECTION.FIELD with SECTION one of {', '.join(SECTIONS[2:])}{hint}")
         section, key = parts
         config.setdefault(section, {})
         if not isinstance(config[section], dict):
-            _err(where, section, "is not a table")
+            _err(where, section, "--set: not a table in this task (an array of tables [[...]]); edit the file")
         config[section][key] = _parse_value(text.strip())
     return config
 
@@ -297,9 +429,13 @@ def _is_number(v):
 def _check_numeric(where, key, v):
     if _is_number(v):
         return
-    if isinstance(v, list) and all(_is_number(x) or (isinstance(x, list) and all(map(_is_number, x))) for x in v):
+    if (
+        isinstance(v, list)
+        and v
+        and all(_is_number(x) or (isinstance(x, list) and x and all(map(_is_number, x))) for x in v)
+    ):
         return
-    _err(where, key, f"expected a number or a list of numbers, got {v!r}")
+    _err(where, key, f"expected a number or a non-empty list of numbers, got {v!r}")
 
 
 def _check_value(where, section, key, v):
@@ -312,7 +448,7 @@ def _check_value(where, section, key, v):
         if not isinstance(v, bool):
             _err(where, f"{section}.{key}", f"expected true or false, got {v!r}")
     elif key in INT_FIELDS:
-        if not isinstance(v, int) or isinstance(v, bool) or (key != "seed" and v < 0):
+        if not isinstance(v, int) or isinstance(v, bool) or (key != "seed" and v < 0) or abs(v) >= 2**31:
             what = "an integer" if key == "seed" else "a non-negative integer"
             _err(where, f"{section}.{key}", f"expected {what}, got {v!r}")
     else:
@@ -327,10 +463,12 @@ def _kind(where, section, table, registry, label=None):
     expected = f"one of {sorted(registry)}" if registry else "'package.module:factory' (none registered)"
     if kind is None:
         _err(where, f"{label}.kind", f"missing; expected {expected}")
-    if isinstance(kind, str) and ":" in kind:  # a user's factory, "package.module:factory"
+    if not isinstance(kind, str):
+        _err(where, f"{label}.kind", f"expected a kind name (a string), {expected}; got {kind!r}")
+    if ":" in kind:  # a user's factory, "package.module:factory"
         return kind
     if kind not in registry:
-        _err(where, f"{label}.kind", f"unknown kind {kind!r}; expected {expected}")
+        _err(where, f"{label}.kind", f"unknown kind {kind!r}{did_you_mean(kind, registry)}; expected {expected}")
     return kind
 
 
@@ -364,7 +502,7 @@ def _table(where, section, tab, fields):
         _err(where, section, f"expected a table [{section}]")
     for key, v in tab.items():
         if key not in fields:
-            _err(where, f"{section}.{key}", f"unknown field; allowed: {', '.join(fields)}")
+            _err(where, f"{section}.{key}", f"unknown field{did_you_mean(key, fields)}; allowed: {', '.join(fields)}")
         _check_value(where, section, key, v)
     return dict(tab)
 
@@ -423,7 +561,7 @@ def _actuator_from(where, tab, dt, mode, width, context=None):
     kw = _table(where, "actuator", tab, ACTUATOR_FIELDS)
     _delays(where, "actuator", kw)
     if "saturation" in kw:
-        _pair(where, "actuator.saturation", kw["saturation"])
+        _pair(where, "actuator.saturation", kw["saturation"], strict=True)
     if "pwm_levels" in kw:
         _pair(where, "actuator.pwm_levels", kw["pwm_levels"], strict=True)
     for key in ("rate_limit", "pwm_period", "stall_torque", "no_load_speed"):
@@ -445,6 +583,8 @@ def _actuator_from(where, tab, dt, mode, width, context=None):
             _err(where, f"actuator.{key}", "needs actuator.stall_torque and actuator.no_load_speed")
     try:
         chain = A.actuator(dt=dt, gradient=mode, gradient_width=width, **kw)
+    except ConfigError as exc:
+        raise _relabel(exc, where, "actuator") from None
     except (ValueError, TypeError) as exc:
         raise TaskError(f"{where}: [actuator]: {exc}") from exc
     return _with_elements(where, "actuator", chain, items, context or {})
@@ -461,6 +601,8 @@ def _sensor_from(where, tab, h, mode, width, context=None):
         _err(where, "sensor.seed", "needs sensor.noise_std")
     try:
         chain = SE.sensor(dt=h, gradient=mode, gradient_width=width, **kw)
+    except ConfigError as exc:
+        raise _relabel(exc, where, "sensor") from None
     except (ValueError, TypeError) as exc:
         raise TaskError(f"{where}: [sensor]: {exc}") from exc
     return _with_elements(where, "sensor", chain, items, context or {})
@@ -475,7 +617,8 @@ def _drifts_from(where, spec, plant):
             _err(where, label, "expected a table [drift] or an array of tables [[drift]]")
         for key in tab:
             if key not in DRIFT_FIELDS:
-                _err(where, f"{label}.{key}", f"unknown field; allowed: {', '.join(DRIFT_FIELDS)}")
+                hint = did_you_mean(key, DRIFT_FIELDS)
+                _err(where, f"{label}.{key}", f"unknown field{hint}; allowed: {', '.join(DRIFT_FIELDS)}")
         path = tab.get("path")
         if not isinstance(path, str) or not path.startswith("plant.") or len(path) <= len("plant."):
             _err(where, f"{label}.path", f"expected 'plant.FIELD' (the plant parameter that drifts), got {path!r}")
@@ -545,9 +688,10 @@ def _dead_time(plant, act_tab, sens_tab):
 
 def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
     """Validate a task config (a parsed TOML dict) and build it."""
+    _finite(where, config)
     for key in config:
         if key not in SECTIONS:
-            _err(where, key, f"unknown section; expected one of {SECTIONS}")
+            _err(where, key, f"unknown section{did_you_mean(key, SECTIONS)}; expected one of {SECTIONS}")
     for key in ("plant", "controller", "reference", "sim"):
         if key not in config:
             _err(where, f"[{key}]", "missing section")
@@ -556,7 +700,7 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
         _err(where, "sim", "expected a table [sim]")
     for key, v in sim.items():
         if key not in SIM_FIELDS:
-            _err(where, f"sim.{key}", f"unknown field; allowed: {', '.join(SIM_FIELDS)}")
+            _err(where, f"sim.{key}", f"unknown field{did_you_mean(key, SIM_FIELDS)}; allowed: {', '.join(SIM_FIELDS)}")
         if ("sim", key) in CHOICES:
             if v not in CHOICES[("sim", key)]:
                 _err(where, f"sim.{key}", f"expected one of {CHOICES[('sim', key)]}, got {v!r}")
@@ -573,12 +717,25 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
     dt = float(sim["dt"])
     try:
         steps = horizon_steps(float(sim["horizon"]), dt)
-        cp = sim.get("control_period")
+    except ValueError:
+        _err(where, "sim.horizon", f"expected at least 2 steps of sim.dt = {dt:g} s, got {sim['horizon']!r} s")
+    cp = sim.get("control_period")
+    if cp is not None and not (_is_number(cp) and cp > 0):
+        _err(where, "sim.control_period", f"expected a positive number (s), got {cp!r}")
+    try:
         n_sub = control_every(dt, None if cp is None else float(cp))
     except ValueError as exc:
-        raise TaskError(f"{where}: [sim]: {exc}") from exc
+        _err(where, "sim.control_period", str(exc))
+    ms, blowup = sim.get("metric_samples"), sim.get("blowup")
+    if ms is not None and (not isinstance(ms, int) or isinstance(ms, bool) or ms < 8):
+        _err(where, "sim.metric_samples", f"expected an integer >= 8, got {ms!r}")
+    if blowup is not None and not (_is_number(blowup) and blowup > 0):
+        _err(where, "sim.blowup", f"expected a positive number, got {blowup!r}")
     if steps % n_sub:
         steps += n_sub - steps % n_sub
+    if steps // n_sub < 3:  # the step metrics need three samples
+        msg = f"expected at least 3 controller periods of {n_sub * dt:g} s (the metrics need 3 samples), got"
+        _err(where, "sim.horizon", f"{msg} {sim['horizon']!r} s")
     h = n_sub * dt
     mode, width = _gradient(where, sim)
 
@@ -632,6 +789,7 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
     reference = _make(where, "reference", config["reference"], sig_context)
     dtab = config.get("disturbance")
     disturbance = None if dtab is None else _make(where, "disturbance", dtab, sig_context)
+    reference = _fit(where, plant, controller, ckind, reference, disturbance, dt, h)
     if sched is not None:
         for key in sched.values:
             if key not in controller.params:
@@ -655,7 +813,7 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
         dt=dt,
         steps=steps,
         control_period=None if sim.get("control_period") is None else float(sim["control_period"]),
-        metric_samples=int(sim.get("metric_samples", 512)),
+        metric_samples=None if sim.get("metric_samples") is None else int(sim["metric_samples"]),
         blowup=float(sim.get("blowup", 1e6)),
         description=str(config.get("description", "")),
     )
@@ -674,7 +832,8 @@ def resolve(name_or_path: str | Path) -> Path:
     for cand in (tasks_dir() / p, tasks_dir() / f"{p}.toml", Path("tasks") / f"{p}.toml"):
         if cand.is_file():
             return cand
-    raise TaskError(f"{name_or_path}: no such task file or built-in task (see `jaxctrl tasks`)")
+    hint = did_you_mean(p.stem, sorted(q.stem for q in tasks_dir().glob("*.toml")))
+    raise TaskError(f"{name_or_path}: no such task file or built-in task{hint} (see `jaxctrl tasks`)")
 
 
 def read_config(path: Path) -> dict:
@@ -683,13 +842,28 @@ def read_config(path: Path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise TaskError(f"{path}: not valid TOML: {exc}") from exc
+    except UnicodeDecodeError as exc:
+        raise TaskError(f"{path}: not valid TOML: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    except OSError as exc:
+        raise TaskError(f"{path}: cannot read the task file: {exc.strerror or exc}") from exc
 
 
 def load(name_or_path, overrides=()) -> Task:
-    """Load, override (``["controller.kp=2", ...]``), validate and build a task file."""
+    """Load, override (``["controller.kp=2", ...]``), validate and build a task file.
+
+    An error about a key that an override set says so: ``... (from --set controller.kp=nan)``.
+    """
     path = resolve(name_or_path)
     config = apply_overrides(read_config(path), overrides, str(path))
-    return build(config, str(path), path)
+    try:
+        return build(config, str(path), path)
+    except TaskError as exc:
+        msg = str(exc)
+        for item in reversed(list(overrides or ())):
+            key = item.split("=", 1)[0].strip()
+            if msg.startswith(f"{path}: {key}:"):
+                raise TaskError(f"{msg} (from --set {item})") from None
+        raise
 
 
 def builtin() -> list[tuple[str, str]]:

@@ -501,7 +501,7 @@ horizon = 1.0
 @pytest.mark.parametrize(
     "extra,key,expect",
     [
-        ("[actuator]\nsaturation = [1.0, -1.0]\n", "actuator.saturation", "lo <= hi"),
+        ("[actuator]\nsaturation = [1.0, -1.0]\n", "actuator.saturation", "lo < hi"),
         ("[actuator]\nsaturation = 2.0\n", "actuator.saturation", "[lo, hi]"),
         ("[actuator]\nrate_limt = 2.0\n", "actuator.rate_limt", "unknown field"),
         ("[actuator]\ndelay = 0.1\nmax_delay = 0.05\n", "actuator.max_delay", ">= delay"),

@@ -73,7 +73,7 @@ horizon = 2.0
         (('kind = "pid"', 'kind = "pidd"'), "controller.kind", "unknown kind 'pidd'"),
         (("dt = 0.01", "dt = -1"), "sim.dt", "positive number"),
         (("kp = 2.0", 'kp = "fast"'), "controller.kp", "number"),
-        (("horizon = 2.0", "horizon = 2.0\ncontrol_period = 0.015"), "[sim]", "whole multiple"),
+        (("horizon = 2.0", "horizon = 2.0\ncontrol_period = 0.015"), "sim.control_period", "whole multiple"),
         (("horizon = 2.0", "horizon = 2.0\nx0 = [1.0]"), "sim.x0", "expected 2 values"),
         (("horizon = 2.0", 'horizon = 2.0\nintegrator = "leapfrog"'), "sim.integrator", "expected one of"),
         (('kind = "pid"', 'kind = "pid"\nanti_windup = "magic"'), "controller.anti_windup", "expected one of"),

@@ -5,6 +5,12 @@ Each takes the table's fields as keywords and, by name, the task context it need
 ``bumpless`` and the actuator's ``saturation`` (the anti-windup limits default to it); the
 predictor's ``lag`` and the Smith predictor's ``model_delay`` default to the loop's
 ``dead_time``, and the Smith model's gain and time constant to those of an ``fopdt`` plant.
+
+On an ``mjx_arm`` plant, ``kind = "p" | "pi" | "pd" | "pid"`` is the PID per joint of the
+lecture: :func:`~jaxctrl.controllers.model_based.joint_pid` with the same gains (scalars apply
+to every joint), its derivative on the measured joint velocity. The PID options that
+``joint_pid`` does not have (``form = "standard"``, ``derivative_filter``, set-point weights,
+feedforward, ``reset_on_step``) are refused there with a message naming the field.
 """
 
 import numpy as np
@@ -43,6 +49,22 @@ TYPES = {
 }
 
 
+# Laws that act channel by channel, u_i from r_i and y_i: they need a plant with one output
+# per input (or a single output). The task layer checks it and names the per-joint kind on arms.
+PER_CHANNEL = (*PID_KINDS, "predictor", "smith", "bang_bang", "nonlinear_p", "habituation")
+# The PID fields joint_pid has, and those it lacks with the value that leaves them out.
+_JOINT_PID_FIELDS = ("kp", "ki", "kd", "u_bias", "u_min", "u_max", "anti_windup", "tracking_gain", "derivative_on")
+_NOT_JOINT_PID = {
+    "derivative_filter": 0.0,
+    "b_weight": 1.0,
+    "c_weight": 1.0,
+    "feedforward": "none",
+    "feedforward_gain": 1.0,
+    "reset_on_step": False,
+    "reset_threshold": 0.0,
+}
+
+
 def schema(names) -> dict:
     """``{field: type}`` for the registry: numbers, except the choices and flags of :data:`TYPES`."""
     return {n: TYPES.get(n, float) for n in names}
@@ -66,10 +88,37 @@ def _pid_kw(kind, kw, *, where, gradient, gradient_width, bumpless, saturation) 
     return kw
 
 
-def pid_kind(kind: str):
-    """The factory of ``kind = "p" | "pi" | "pd" | "pid"``."""
+def _joint_pid(kind, kw, *, plant, where, saturation):
+    """``kind = "pid"`` (or ``p``, ``pi``, ``pd``) on an arm: the per-joint law ``joint_pid``."""
+    from jaxctrl.controllers.model_based import joint_pid_task
 
-    def factory(*, where="task", gradient="exact", gradient_width=0.1, bumpless=False, saturation=None, **kw):
+    law = f"on an mjx_arm plant, kind = {kind!r} is the PID per joint ('joint_pid', derivative on the joint velocity)"
+    std = sorted({"K", "Ti", "Td"} & set(kw))
+    if kw.get("form", "parallel") != "parallel" or std:
+        key = std[0] if std else "form"
+        raise ConfigError(f"{where}: controller.{key}: {law}: give kp, ki, kd (form = 'parallel')")
+    for key, default in _NOT_JOINT_PID.items():
+        if key in kw and kw[key] != default:
+            raise ConfigError(f"{where}: controller.{key}: {law}, which has no {key}; remove it")
+    out = {k: kw[k] for k in _JOINT_PID_FIELDS if k in kw}
+    for gain in ("kp", "ki", "kd"):  # a PID's gains default to 0 (joint_pid's would not)
+        out.setdefault(gain, 0.0)
+    out.setdefault("anti_windup", "none")  # a PID's default
+    if out["anti_windup"] != "none" and saturation is not None:
+        lo, hi = np.asarray(saturation, float)
+        out.setdefault("u_min", lo.tolist())
+        out.setdefault("u_max", hi.tolist())
+    return joint_pid_task(plant=plant, where=where, **out)
+
+
+def pid_kind(kind: str):
+    """The factory of ``kind = "p" | "pi" | "pd" | "pid"`` (on an arm: the PID per joint)."""
+
+    def factory(
+        *, where="task", gradient="exact", gradient_width=0.1, bumpless=False, saturation=None, plant=None, **kw
+    ):
+        if plant is not None and plant.kind == "mjx_arm":
+            return _joint_pid(kind, kw, plant=plant, where=where, saturation=saturation)
         ctx = dict(where=where, gradient=gradient, gradient_width=gradient_width, bumpless=bumpless)
         return pid(**_pid_kw(kind, kw, saturation=saturation, **ctx))
 

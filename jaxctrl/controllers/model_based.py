@@ -43,6 +43,7 @@ from typing import NamedTuple
 import jax.numpy as jnp
 import numpy as np
 
+from jaxctrl import registry as _R
 from jaxctrl._types import Controller, Plant
 from jaxctrl.controllers.pid import ANTI_WINDUP, DERIVATIVE_ON, windup_increment
 from jaxctrl.plants.mjx import Arm, arm_of
@@ -58,7 +59,28 @@ def _f(x):
 
 def _choice(kind, name, value, allowed):
     if value not in allowed:
-        raise ValueError(f"{kind}: {name} must be one of {allowed}, got {value!r}")
+        raise _R.bad_field(kind, name, f"expected one of {allowed}, got {value!r}{_R.did_you_mean(value, allowed)}")
+
+
+_RULES = {
+    "vmax": ("positive", "m/s; inf turns the velocity saturation off", True),
+    "singular_damping": ("nonnegative", "", False),
+    "model_payload": ("nonnegative", "a mass, kg", False),
+    "tracking_gain": ("nonnegative", "1/s", False),
+    "u_min": ("finite", "N m", True),
+    "u_max": ("finite", "N m", True),
+}
+
+
+def _numbers(kind, **values):
+    """Validate an arm controller's numeric settings: gains finite, the rest as :data:`_RULES`."""
+    for name, v in values.items():
+        if v is None:
+            continue
+        rule, what, inf_ok = _RULES.get(name, ("finite", "", False))
+        getattr(_R, rule)(kind, name, v, what, inf_ok=inf_ok)
+    if values.get("u_min") is not None and values.get("u_max") is not None:
+        _R.ordered(kind, "u_max", values["u_min"], values["u_max"], ("u_min", "u_max"))
 
 
 def _torque_arm(plant: Plant, kind: str) -> Arm:
@@ -103,12 +125,27 @@ def _vec(p, key, n):
     return jnp.broadcast_to(p[key], (n,))
 
 
-def _joint_ref(kind, arm, ref):
-    if ref.value.shape != (arm.nq,):
-        raise ValueError(
-            f"{kind}: the reference must give one joint position per joint, shape ({arm.nq},); got {ref.value.shape}"
-        )
+def _every(ref, n):
+    """The reference for ``n`` channels: a one-channel reference applies to every one."""
+    if ref.value.shape == (1,) and n != 1:
+        return tuple(jnp.broadcast_to(x, (n,)) for x in ref)
     return ref.value, ref.rate, ref.accel
+
+
+def _joint_ref(kind, arm, ref):
+    if ref.value.shape not in ((arm.nq,), (1,)):
+        raise ValueError(
+            f"{kind}: the reference must give one joint position per joint, shape ({arm.nq},), or one for "
+            f"every joint; got {ref.value.shape}"
+        )
+    return _every(ref, arm.nq)
+
+
+def _reference_channels(update, n):
+    """Mark ``update`` with the reference size it expects (the task layer checks a reference
+    against it and applies a one-channel reference to every channel)."""
+    update.reference_channels = n
+    return update
 
 
 def _clip(p, u):
@@ -143,6 +180,7 @@ def joint_pid(
     kind = "joint_pid"
     _choice(kind, "anti_windup", anti_windup, ANTI_WINDUP)
     _choice(kind, "derivative_on", derivative_on, DERIVATIVE_ON)
+    _numbers(kind, kp=kp, ki=ki, kd=kd, u_bias=u_bias, u_min=u_min, u_max=u_max, tracking_gain=tracking_gain)
     arm = _torque_arm(plant, kind)
     n = arm.nq
     params = {"kp": _f(kp), "ki": _f(ki), "kd": _f(kd), "u_bias": _f(u_bias), **_limits(arm, u_min, u_max)}
@@ -163,7 +201,7 @@ def joint_pid(
         d_int = windup_increment(anti_windup, p, ki_ * h * e, v, u, kp_, ki_, h)
         return u, JointPIDState(s.integral + d_int)
 
-    return Controller(init, update, params, kind)
+    return Controller(init, _reference_channels(update, n), params, kind)
 
 
 # ------------------------------------------------------------------------------------ PD + gravity
@@ -198,6 +236,8 @@ def pd_gravity(
 def _pd_plus_model(plant, kind, kp, kd, model_payload, model_payload_com, u_min, u_max, model_torque) -> Controller:
     """Stateless joint PD plus a torque from the controller's model:
     ``tau = kp e + kd de + model_torque(arm, model, q, r, rd, rdd)``, clipped to the limits."""
+    _numbers(kind, kp=kp, kd=kd, model_payload=model_payload, model_payload_com=model_payload_com)
+    _numbers(kind, u_min=u_min, u_max=u_max)
     arm = _torque_arm(plant, kind)
     n = arm.nq
     params = {
@@ -217,7 +257,7 @@ def _pd_plus_model(plant, kind, kp, kd, model_payload, model_payload_com, u_min,
         u = _vec(p, "kp", n) * (r - q) + _vec(p, "kd", n) * (rd - qd) + tau
         return _clip(p, u), s
 
-    return Controller(init, update, params, kind)
+    return Controller(init, _reference_channels(update, n), params, kind)
 
 
 # ------------------------------------------------------------------------------------ computed torque
@@ -243,6 +283,8 @@ def computed_torque(
     and 1/s (``kp = wn^2``, ``kd = 2 zeta wn``), the same for every joint and configuration.
     """
     kind = "computed_torque"
+    _numbers(kind, kp=kp, ki=ki, kd=kd, model_payload=model_payload, model_payload_com=model_payload_com)
+    _numbers(kind, u_min=u_min, u_max=u_max)
     arm = _torque_arm(plant, kind)
     n = arm.nq
     params = {
@@ -264,7 +306,7 @@ def computed_torque(
         v = rdd + _vec(p, "kp", n) * e + _vec(p, "ki", n) * s.integral + _vec(p, "kd", n) * (rd - qd)
         return _clip(p, M @ v + bias), IntegralState(s.integral + h * e)
 
-    return Controller(init, update, params, kind)
+    return Controller(init, _reference_channels(update, n), params, kind)
 
 
 def feedforward_torque(
@@ -335,6 +377,21 @@ def osc(
     """
     kind = "osc"
     _choice(kind, "orientation", orientation, ORIENTATION)
+    _numbers(
+        kind,
+        kp=kp,
+        kd=kd,
+        vmax=vmax,
+        ko_p=ko_p,
+        ko_d=ko_d,
+        kp_null=kp_null,
+        kd_null=kd_null,
+        posture=posture,
+        singular_damping=singular_damping,
+        model_payload=model_payload,
+        model_payload_com=model_payload_com,
+    )
+    _numbers(kind, u_min=u_min, u_max=u_max)
     idx = _axes(kind, axes)
     arm = _torque_arm(plant, kind)
     if arm.site is None:
@@ -362,17 +419,18 @@ def osc(
 
     def update(p, s, ref, y, h):
         q, qd = arm.split(y)
-        if ref.value.shape != (k,):
+        if ref.value.shape not in ((k,), (1,)):
             raise ValueError(
                 f"{kind}: the reference must be the site position on axes {axes!r}, shape ({k},); got {ref.value.shape}"
             )
+        r, rd, rdd = _every(ref, k)
         m = controller_model(arm, p)
         pos, R, jacp, jacr = arm.site_frame(m, q)
         M, bias = arm.dynamics(m, q, qd)
         J = jacp[idx]
-        e = ref.value - pos[idx]
+        e = r - pos[idx]
         kp_, kd_ = jnp.broadcast_to(p["kp"], (k,)), jnp.broadcast_to(p["kd"], (k,))
-        a = ref.accel + kd_ * (ref.rate - J @ qd) + _saturation(p["vmax"], kp_ * e, kd_) * kp_ * e
+        a = rdd + kd_ * (rd - J @ qd) + _saturation(p["vmax"], kp_ * e, kd_) * kp_ * e
         if orientation == "hold":
             a = jnp.concatenate([a, p["ko_p"] * _rot_error(R, s.rot) - p["ko_d"] * (jacr @ qd)])
             J = jnp.concatenate([J, jacr])
@@ -385,7 +443,7 @@ def osc(
         u = J.T @ (lam @ a) + nt @ tau0 + bias
         return _clip(p, u), s
 
-    return Controller(init, update, params, kind)
+    return Controller(init, _reference_channels(update, k), params, kind)
 
 
 def _saturation(vmax, kpe, kd):
@@ -425,6 +483,20 @@ def force(
     The reference is the desired normal force ``F_d`` (N, shape ``(1,)``).
     """
     kind = "force"
+    _numbers(
+        kind,
+        kp=kp,
+        kd=kd,
+        kd_z=kd_z,
+        kfp=kfp,
+        kfi=kfi,
+        ko_p=ko_p,
+        ko_d=ko_d,
+        kd_null=kd_null,
+        model_payload=model_payload,
+        model_payload_com=model_payload_com,
+    )
+    _numbers(kind, u_min=u_min, u_max=u_max)
     arm = _torque_arm(plant, kind)
     if arm.site is None:
         raise ValueError(f"{kind}: the plant has no end-effector site {arm.site_name!r}")
@@ -481,7 +553,7 @@ def force(
         u = arm.gravity_torque(m, q) + J.T @ wrench - _vec(p, "kd_null", n) * qd
         return _clip(p, u), s._replace(integral=s.integral + h * p["kfi"] * f_e)
 
-    return Controller(init, update, params, kind)
+    return Controller(init, _reference_channels(update, 1), params, kind)
 
 
 # ------------------------------------------------------------------------------------ task files
@@ -521,6 +593,10 @@ def _task_kind(kind: str):
             raise ConfigError(f"{where}: controller.kind: {msg}")
         try:
             return factory(plant, **kw)
+        except ConfigError as exc:
+            if exc.field is None:
+                raise
+            raise _R.relabel(exc, where, "controller") from None
         except ValueError as exc:
             raise ConfigError(f"{where}: [controller]: {exc}") from exc
 
