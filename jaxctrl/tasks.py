@@ -76,7 +76,7 @@ SIM_FIELDS = {
     "x0": "initial plant state (see the plant's state layout)",
     "integrator": f"one of {INTEGRATORS} (default rk4)",
     "control_period": "controller period, s, a multiple of dt (default dt)",
-    "metric_samples": "decimated points for time-domain metrics (default 512)",
+    "metric_samples": "bound the time-domain record to this many points (default: every step, exact)",
     "blowup": "divergence guard on |y| (default 1e6)",
     "gradient": f"gradient surrogate of hard non-smooth elements: one of {SG.GRADIENTS} (default exact)",
     "gradient_width": "relative width of the smooth surrogates (default 0.1)",

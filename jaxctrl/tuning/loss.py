@@ -55,6 +55,7 @@ import numpy as np
 
 from jaxctrl._experiment import Experiment
 from jaxctrl.loop import System, default_params, rollout
+from jaxctrl.registry import did_you_mean  # noqa: F401 (re-exported: commands.tune and gradient import it here)
 
 TERMS = (
     "iae",
@@ -71,17 +72,6 @@ TERMS = (
 REDUCTIONS = ("mean", "max", "cvar")
 SETTLE_BAND = 0.02
 FINAL_WINDOW = 0.05
-
-
-def did_you_mean(name: str, options, *more) -> str:
-    """`` (did you mean 'a' or 'b'?)`` for the options closest to ``name`` (``""`` if none)."""
-    import difflib
-
-    for opts in (options, *more):
-        near = difflib.get_close_matches(name, list(opts), n=3)
-        if near:
-            return f" (did you mean {' or '.join(map(repr, near))}?)"
-    return ""
 
 
 # ------------------------------------------------------------------------------------------
