@@ -137,6 +137,7 @@ def test_tuning_with_a_start_that_goes_non_finite():
         np.testing.assert_allclose(res.history["loss"][i], alone.history["loss"][0], rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_check_names_the_first_non_finite_value(poisoned_task, capsys):
     from jaxctrl import tasks
 

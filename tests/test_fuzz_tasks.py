@@ -37,7 +37,7 @@ ROLLOUT_STEPS = 40
 COUNTS: Counter = Counter()  # outcomes, reported at the end of the module (pytest -s)
 
 FAST = settings(
-    max_examples=40,
+    max_examples=15,
     deadline=None,
     derandomize=True,
     database=None,

@@ -322,8 +322,8 @@ def test_vmapped_siso_loop_keeps_one_shape(make):
     "options",
     [
         {},  # unfiltered derivative, unbounded output: both dropped from the compiled loop when known
-        {"derivative_filter": 0.02, "u_min": -4.0, "u_max": 6.0},
-        {"derivative_filter": 0.0, "u_max": 3.0, "anti_windup": "clamp"},
+        pytest.param({"derivative_filter": 0.02, "u_min": -4.0, "u_max": 6.0}, marks=pytest.mark.slow),
+        pytest.param({"derivative_filter": 0.0, "u_max": 3.0, "anti_windup": "clamp"}, marks=pytest.mark.slow),
     ],
 )
 def test_known_and_traced_parameters_give_the_same_rollout(options, x64):
@@ -353,7 +353,7 @@ def test_known_and_traced_parameters_give_the_same_rollout(options, x64):
     np.testing.assert_allclose(a["peak"], b["peak"], rtol=1e-12)
 
 
-@pytest.mark.parametrize("reference", ["step", "ramp"])
+@pytest.mark.parametrize("reference", ["step", pytest.param("ramp", marks=pytest.mark.slow)])
 def test_metrics_read_as_rows_equal_the_stacked_form(x64, msd, monkeypatch, reference):
     """Up to ``ROWS_MAX`` samples the finalize reads the record as rows (elementwise work XLA
     fuses), more as one stacked array: one computation written once, so in float64 the two

@@ -85,6 +85,7 @@ steps = 4
 """
 
 
+@pytest.mark.slow
 def test_sweep_and_tune_json_stdout_and_file(capsys, tmp_path):
     task = tmp_path / "small.toml"
     task.write_text(SMALL)
@@ -150,6 +151,7 @@ def _arrays(ds):
     return {v: np.asarray(ds[v].values) for v in ds.data_vars}
 
 
+@pytest.mark.slow
 def test_same_task_and_seed_give_bit_identical_sweeps_and_tuning():
     from jaxctrl import tasks
 

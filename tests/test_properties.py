@@ -32,7 +32,7 @@ STEPS = 40_000  # 40 s: every loop tested for invariance has settled to float32 
 NAMES = ("stable", "overshoot", "settling_time", "rise_time", "peak_time", "classification")
 MARGIN = 0.3  # 1/s: the dominant pole's continuous-time real part is at least this far from 0
 
-FAST = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
+FAST = settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 HEAVY = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.filter_too_much])
 
 

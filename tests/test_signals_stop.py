@@ -67,10 +67,13 @@ from jaxctrl import cli
 sys.exit(cli.main(sys.argv[1:]))
 """
 
-# Each runner with each signal; one pair of the four in the default run (a child process costs
-# ~15 s), the other two under -m slow.
+# Each runner with each signal; SIGINT on a sweep in the default run (a child process costs
+# ~15 s), the other three under -m slow.
 SWEEP_SIGNALS = [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)]
-TUNE_SIGNALS = [pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow), (signal.SIGTERM, 143)]
+TUNE_SIGNALS = [
+    pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
+    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),
+]
 
 
 def _interrupt(argv, ready, sig):

@@ -477,6 +477,7 @@ def _first_command(task):
     return np.asarray(ctrl.update(cp, ctrl.init(cp, y), ref, y, task.dt)[0]), np.asarray(ref.value)
 
 
+@pytest.mark.slow
 def test_arm_scalar_reference_and_gains_load(tmp_path):
     scalar = tasks.load(_arm(tmp_path, {"kind": "joint_pid", "kp": 60.0, "ki": 0.0, "kd": 6.0}))
     vec = tasks.load(
