@@ -57,6 +57,11 @@ from jaxctrl._experiment import Experiment
 from jaxctrl.loop import System, default_params, rollout
 from jaxctrl.registry import did_you_mean  # noqa: F401 (re-exported: commands.tune and gradient import it here)
 
+# The loss reads the metrics' record only for the stability verdict (its terms are streamed
+# exactly or come from the trajectory): a bounded record, not the exact every-step one of a
+# single rollout, keeps the loss and its gradients as cheap as the rollout's own accumulators.
+STABILITY_SAMPLES = 512
+
 TERMS = (
     "iae",
     "ise",
@@ -390,6 +395,7 @@ def rollout_loss(
             control_period=control_period,
             record="both" if needs_traj else "metrics",
             metrics=("stable",) if needs_traj else stream_metrics,
+            metric_samples=STABILITY_SAMPLES,
             blowup=blowup,
             checkpoint=checkpoint,
             unroll=unroll,
