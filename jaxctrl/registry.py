@@ -379,15 +379,24 @@ class Kind:
         for name in context_names(factory):
             if name in context:
                 kwargs[name] = context[name]
-        try:
-            return factory(**kwargs)
-        except ConfigError as exc:
-            if exc.field is None:
-                raise
-            # A factory's own parameter: the same words under the task's file and dotted key.
-            raise relabel(exc, where, label) from None
-        except (ValueError, TypeError) as exc:
-            raise ConfigError(f"{where}: [{label}]: {exc}" if where else f"[{label}]: {exc}") from exc
+        return call(factory, where, label, kwargs=kwargs)
+
+
+def call(factory: Callable, where: str, label: str, args=(), kwargs=None, catch=(ValueError, TypeError)):
+    """``factory(*args, **kwargs)`` with its errors in the task's words.
+
+    A :class:`ConfigError` of one of the factory's parameters is relabelled ``where: label.field``
+    (the same words under the task's file and dotted key); another ``ConfigError`` passes
+    unchanged; an exception of ``catch`` becomes ``ConfigError("where: [label]: ...")``.
+    """
+    try:
+        return factory(*args, **(kwargs or {}))
+    except ConfigError as exc:
+        if exc.field is None:
+            raise
+        raise relabel(exc, where, label) from None
+    except catch as exc:
+        raise ConfigError(f"{where}: [{label}]: {exc}" if where else f"[{label}]: {exc}") from exc
 
 
 def relabel(exc: ConfigError, where: str, label: str) -> ConfigError:

@@ -591,14 +591,7 @@ def _task_kind(kind: str):
         if plant.kind != "mjx_arm":
             msg = f"{kind!r} needs an mjx_arm plant, got plant kind {plant.kind!r}"
             raise ConfigError(f"{where}: controller.kind: {msg}")
-        try:
-            return factory(plant, **kw)
-        except ConfigError as exc:
-            if exc.field is None:
-                raise
-            raise _R.relabel(exc, where, "controller") from None
-        except ValueError as exc:
-            raise ConfigError(f"{where}: [controller]: {exc}") from exc
+        return _R.call(factory, where, "controller", args=(plant,), kwargs=kw, catch=(ValueError,))
 
     from_task.__name__ = from_task.__qualname__ = f"{kind}_task"
     from_task.schema = {key: (STRINGS[key] or str) if key in STRINGS else float for key in fields(kind)}

@@ -636,16 +636,13 @@ def from_task(*, sim, dt, task_dir, where, **table) -> Plant:
     except Exception as exc:  # anything else from MuJoCo, or MuJoCo missing
         err("model", f"MuJoCo could not compile {model!r}: {type(exc).__name__}: {exc}")
     phys = {k: table[k] for k in PHYSICAL if k in table}
-    try:
+
+    def build():
         arm = Arm(mj, name=model, outputs=tuple(outputs), site=site, frictionloss=phys.get("frictionloss"))
         arm.substeps(dt)
         return arm.plant(**phys)
-    except ConfigError as exc:
-        if exc.field is None:
-            raise
-        raise _R.relabel(exc, where, "plant") from None
-    except ValueError as exc:
-        raise ConfigError(f"{where}: [plant]: {exc}") from exc
+
+    return _R.call(build, where, "plant", catch=(ValueError,))
 
 
 from_task.schema = {
