@@ -105,6 +105,13 @@ class TuneSpec:
     x64: bool = False
 
 
+def _get_leaf(params, path):
+    node = params
+    for k in path.split("."):
+        node = node[k]
+    return node
+
+
 def _schedule(where, tab):
     import optax
 
@@ -142,14 +149,27 @@ def parse(task, table=None) -> TuneSpec:
         _err(where, "tune.params", f"expected a list of dotted paths like ['controller.kp'], got {tp!r}")
     if len(set(tp)) != len(tp):
         _err(where, "tune.params", f"each path once, got {tp}")
-    paths = []
+    from jaxctrl.tuning.loss import leaf_paths
+
+    paths, leaves, groups = [], [], {}
     for p in tp:
         keys = task.param_path(p)
-        leaf = task.get(task.params, p)
-        if not np.issubdtype(np.asarray(leaf).dtype, np.floating):
-            _err(where, "tune.params", f"{p} is an integer parameter; only real-valued ones can be tuned")
-        paths.append(".".join(keys))
-    task_to_param = dict(zip(tp, paths, strict=True))
+        node = task.get(task.params, p)
+        base = ".".join(keys)
+        # A group (a policy's weights, a nested dict) stands for every leaf below it.
+        found = leaf_paths(task.params, base) if isinstance(node, dict) else [base]
+        groups[p] = [(p + q[len(base) :], q) for q in found]
+        for tq, q in groups[p]:
+            leaf = np.asarray(_get_leaf(task.params, q))
+            if not np.issubdtype(leaf.dtype, np.floating):
+                _err(where, "tune.params", f"{tq} is an integer parameter; only real-valued ones can be tuned")
+            leaves.append(tq)
+            paths.append(q)
+    if len(set(paths)) != len(paths):
+        _err(where, "tune.params", f"each parameter once (a group names every leaf under it), got {tp}")
+    task_to_param = dict(zip(leaves, paths, strict=True))
+    group_of = {p: [q for _, q in g] for p, g in groups.items() if len(g) != 1 or g[0][0] != p}
+    tp = leaves
 
     loss_tab = tab.get("loss", {"ise": 1.0})
     if not isinstance(loss_tab, dict) or not loss_tab:
@@ -215,7 +235,7 @@ def parse(task, table=None) -> TuneSpec:
     if not isinstance(btab, dict):
         _err(where, "tune.bounds", "expected a table {path = [lo, hi]}")
     for k, v in _flatten(btab).items():
-        if k not in task_to_param:
+        if k not in task_to_param and k not in group_of:
             _err(where, f"tune.bounds.{k}", f"not a tuned parameter; tuned: {', '.join(tp)}")
         ok = isinstance(v, list) and len(v) == 2 and all(x is None or _num(x) or isinstance(x, list) for x in v)
         if not ok:
@@ -223,17 +243,19 @@ def parse(task, table=None) -> TuneSpec:
         lo, hi = (np.asarray(x, float) for x in v)
         if np.any(lo >= hi):
             _err(where, f"tune.bounds.{k}", f"expected lo < hi, got {v!r}")
-        bounds[task_to_param[k]] = (lo, hi)
+        for q in group_of.get(k, [task_to_param.get(k)]):
+            bounds[q] = (lo, hi)
 
     param = tab.get("parameterization", "auto")
     if isinstance(param, dict):
         pp = {}
         for k, v in _flatten(param).items():
-            if k not in task_to_param:
+            if k not in task_to_param and k not in group_of:
                 _err(where, f"tune.parameterization.{k}", f"not a tuned parameter; tuned: {', '.join(tp)}")
             if v not in PARAMETERIZATIONS:
                 _err(where, f"tune.parameterization.{k}", f"expected one of {PARAMETERIZATIONS}, got {v!r}")
-            pp[task_to_param[k]] = v
+            for q in group_of.get(k, [task_to_param.get(k)]):
+                pp[q] = v
         param = pp
     elif param not in PARAMETERIZATIONS:
         _err(where, "tune.parameterization", f"expected one of {PARAMETERIZATIONS} or a table per path, got {param!r}")
@@ -624,6 +646,9 @@ def _iterations_to_converge(losses, rtol=0.01):
 def _fmt(v):
     if isinstance(v, float):
         return f"{v:.4g}"
+    if isinstance(v, list) and np.size(v) > 8:  # a weight matrix: its shape and size, not every entry
+        a = np.asarray(v, float)
+        return f"<{'x'.join(map(str, a.shape))} array, max |.| {np.max(np.abs(a)):.3g}>"
     if isinstance(v, list):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     return "n/a" if v is None else str(v)

@@ -8,6 +8,7 @@ task uses them.
 from jaxctrl import registry as _registry
 from jaxctrl.controllers import _kinds
 from jaxctrl.controllers.compensation import predictor, smith
+from jaxctrl.controllers.learned import mlp
 from jaxctrl.controllers.pid import PID_KINDS, STANDARD_FIELDS, PIDState, gains, pid
 from jaxctrl.controllers.simple import bang_bang, habituation, nonlinear_p, open_loop, wall_follower
 from jaxctrl.controllers.vehicle import DubinsTrackingState, dubins_tracking
@@ -61,6 +62,7 @@ __all__ = [
     "dubins_tracking",
     "gains",
     "habituation",
+    "mlp",
     "nonlinear_p",
     "open_loop",
     "p",

@@ -54,7 +54,7 @@ import numpy as np
 import optax
 
 from jaxctrl._io import Interrupted, StopRequest, require
-from jaxctrl.tuning.loss import did_you_mean, get_path, set_path
+from jaxctrl.tuning.loss import did_you_mean, get_path, leaf_paths, set_path
 
 MODES = ("auto", "reverse", "forward")
 PARAMETERIZATIONS = ("auto", "log", "lin")
@@ -407,7 +407,8 @@ def tune(
         default when ``loss.has_aux`` is set, as :func:`rollout_loss` does; ``aux["stable"]``
         is used by the guard). Traced: any jax code.
       params0: the full params pytree; leaves not tuned stay as they are.
-      paths: dotted paths of the tuned leaves (``"controller.kp"``; scalars or arrays).
+      paths: dotted paths of the tuned leaves (``"controller.kp"``; scalars or arrays), or of
+        groups of them (``"controller.weights"``: every leaf below, each a tuned path).
       steps: optimiser iterations (one gradient each) per start.
       optimizer: an optax name (``"adam"``, ``"sgd"``, ...) or a ``GradientTransformation``.
       learning_rate: a float or an optax schedule (``optax.cosine_decay_schedule(...)``).
@@ -434,6 +435,14 @@ def tune(
     paths = [paths] if isinstance(paths, str) else list(paths)
     if not paths:
         raise ValueError("paths: name at least one params leaf to tune, e.g. ['controller.kp']")
+    # A path may name a group of leaves (a policy's "controller.weights"): each leaf under it is
+    # tuned, and a bound or parameterisation given for the group applies to each of them.
+    groups = {p: leaf_paths(params0, p) for p in paths}
+    paths = [q for p in paths for q in groups[p]]
+    if bounds:
+        bounds = {q: b for k, b in bounds.items() for q in groups.get(k, [k])}
+    if isinstance(parameterization, Mapping):
+        parameterization = {q: v for k, v in parameterization.items() for q in groups.get(k, [k])}
     if len(set(paths)) != len(paths):
         raise ValueError(f"paths: each leaf once, got {paths}")
     for p in paths:

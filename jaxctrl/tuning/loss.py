@@ -95,6 +95,17 @@ def get_path(params, path: str):
     return node
 
 
+def leaf_paths(params, path: str) -> list[str]:
+    """The dotted paths of the leaves at or below ``path``: ``[path]`` for a leaf; for a group
+    (``"controller.weights"``, a nested dict) every leaf under it, keys in sorted order."""
+    node = get_path(params, path)
+    if not isinstance(node, Mapping):
+        return [path]
+    if not node:
+        raise KeyError(f"{path!r}: an empty group, no parameters in it")
+    return [q for k in sorted(node) for q in leaf_paths(params, f"{path}.{k}")]
+
+
 def set_path(params, path: str, value):
     """A copy of ``params`` with the leaf at ``path`` replaced (the old leaf's dtype kept)."""
     old = get_path(params, path)
