@@ -219,6 +219,17 @@ def cmd_tasks(args):
     return 0
 
 
+def cmd_schema(args):
+    """The task-file reference (docs/schema.md) from the schemas in the code, or its data as JSON."""
+    from jaxctrl import tasks
+
+    if args.json:
+        emit_json(args, {"reference": tasks.reference_json(builtin_only=not args.all), **provenance()})
+    else:
+        sys.stdout.write(tasks.schema_markdown(builtin_only=not args.all))
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="jaxctrl", description="Batched, differentiable controller-gain tuning in JAX")
     p.add_argument("--x64", action="store_true", help="run in float64 (default float32)")
@@ -237,6 +248,10 @@ def build_parser():
     s.set_defaults(fn=cmd_simulate)
     t = sub.add_parser("tasks", help="list the built-in tasks")
     t.set_defaults(fn=cmd_tasks)
+    sc = sub.add_parser("schema", help="the task-file reference: every section, key and kind (docs/schema.md)")
+    sc.add_argument("--all", action="store_true", help="list registered kinds that are not jaxctrl's own too")
+    add_json_argument(sc, "the reference as data")
+    sc.set_defaults(fn=cmd_schema)
     import importlib
 
     from jaxctrl.commands import MODULES

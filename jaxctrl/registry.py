@@ -30,7 +30,13 @@ message with the context's ``where`` to name the file).
 * a type: ``float`` (a number or a list of numbers), ``int``, ``bool``, ``str`` or ``object``
   (any TOML value, checked by the factory);
 * a tuple of strings: the allowed choices;
-* a pair ``(type or choices, "description")``.
+* a pair ``(type or choices, "description")``;
+* a :class:`Field`, which adds the unit, a derived default and the allowed values that the
+  reference (``docs/schema.md``, ``jaxctrl schema``) shows.
+
+Defaults are read from the factory's signature; a factory that passes its fields on to other
+functions (``**kwargs``) names them in a ``forwards`` attribute (a tuple of callables), whose
+signatures then give the defaults.
 
 With ``schema=None`` the factory's own ``schema`` attribute (a mapping) is used if it has one,
 else its signature: every parameter but ``kind`` and the context names is a field, typed by its
@@ -165,15 +171,26 @@ TYPES = (float, int, bool, str, object)
 
 
 class Field(NamedTuple):
-    """One field of a kind: its type (one of :data:`TYPES` or a tuple of choices) and description."""
+    """One field of a kind, as validation and the reference (``docs/schema.md``) read it.
+
+    ``type``: one of :data:`TYPES` or a tuple of choices. ``doc``: what it means. ``unit``: its
+    unit (SI; ``""`` for a dimensionless number or one in the units of the plant's signals, which
+    ``doc`` then names). ``default``: the default as the reference shows it, for a default the
+    factory's signature does not tell (a derived one, "the given delay"); ``""`` reads it from the
+    signature. ``allowed``: the values allowed beyond the type (``"> 0"``); choices come from
+    ``type``.
+    """
 
     type: Any = float
     doc: str = ""
+    unit: str = ""
+    default: str = ""
+    allowed: str = ""
 
 
 def _field(kind, name, spec) -> Field:
     if isinstance(spec, Field):
-        typ, doc = spec
+        typ, doc = spec.type, spec.doc
     elif isinstance(spec, str):
         typ, doc = float, spec
     elif isinstance(spec, tuple) and len(spec) == 2 and not isinstance(spec[0], str) and isinstance(spec[1], str):
@@ -188,7 +205,7 @@ def _field(kind, name, spec) -> Field:
         )
     if name in CONTEXT or name == "kind":
         raise ValueError(f"kind {kind!r}: {name!r} is not a field name (it is the kind or a context name)")
-    return Field(typ, doc)
+    return spec if isinstance(spec, Field) else Field(typ, doc)
 
 
 _ANNOTATION_TYPES = {"float": float, "int": int, "bool": bool, "str": str}
@@ -226,6 +243,26 @@ def _signature(factory):
         return inspect.signature(factory)
     except (TypeError, ValueError):  # a builtin or C callable without a signature
         return None
+
+
+def signature_defaults(factory) -> dict[str, Any]:
+    """``{parameter: default}`` of ``factory`` and of the callables in its ``forwards`` attribute
+    (the first that names a parameter wins; ``inspect.Parameter.empty`` where none has a default).
+
+    What the reference (``docs/schema.md``) shows as a field's default when its :class:`Field`
+    does not state one.
+    """
+    out: dict[str, Any] = {}
+    for f in (factory, *getattr(factory, "forwards", ())):
+        sig = _signature(f)
+        if sig is None:
+            continue
+        for n, p in sig.parameters.items():
+            if p.kind in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
+                continue
+            if n not in out or (out[n] is p.empty and p.default is not p.empty):
+                out[n] = p.default
+    return out
 
 
 def context_names(factory) -> tuple[str, ...]:
@@ -540,5 +577,6 @@ __all__ = [
     "register_plant",
     "register_reference",
     "relabel",
+    "signature_defaults",
     "unregister",
 ]

@@ -176,13 +176,80 @@ def _noise_task(std=1.0, seed: int = 0, period=None, mean=0.0, channels=1, *, dt
     return noise(std, seed, dt if period is None else period, mean, channels)
 
 
-def _schema(factory):
-    """Task-file fields of a built-in signal: its keywords, numbers (``seed`` an integer)."""
-    return {n: int if n == "seed" else float for n in inspect.signature(factory).parameters}
+_F = _registry.Field
+_UNITS = "units of the reference (or, for a disturbance, of the plant input)"
+# What each field of a built-in signal means (defaults from the factories' signatures): the
+# reference docs/schema.md is made of these.
+DOCS = {
+    "constant": {"value": _F(float, "the value for t >= 0 (a list: one channel each)", _UNITS)},
+    "step": {
+        "value": _F(float, "the value from start on (a list: one channel each)", _UNITS),
+        "start": _F(float, "time of the step", "s"),
+        "initial": _F(float, "the value before start", _UNITS),
+    },
+    "ramp": {
+        "slope": _F(float, "rate of change from start on: offset + slope max(t - start, 0)", _UNITS + " per s"),
+        "start": _F(float, "time the ramp begins", "s"),
+        "offset": _F(float, "the value before start", _UNITS),
+    },
+    "sine": {
+        "amplitude": _F(float, "offset + amplitude sin(2 pi frequency t + phase)", _UNITS),
+        "frequency": _F(float, "frequency", "Hz"),
+        "offset": _F(float, "mean value", _UNITS),
+        "phase": _F(float, "phase at t = 0", "rad"),
+    },
+    "circle": {
+        "radius": _F(
+            float,
+            "radius of the circle: center + radius (cos a, sin a), a = phase + speed t / radius",
+            "m",
+            allowed="> 0",
+        ),
+        "speed": _F(float, "speed along the circle; positive: counter-clockwise", "m/s"),
+        "center": _F(float, "centre [x, y]", "m", allowed="2 numbers"),
+        "phase": _F(float, "angle a at t = 0", "rad"),
+    },
+    "quintic": {
+        "waypoints": _F(
+            float,
+            "points (K, n), or (K,) for one channel; joint angles (rad) or positions (m)",
+            "units of the reference",
+            "required",
+            ">= 2 points",
+        ),
+        "times": _F(float, "time of each waypoint (K,)", "s", "required", "strictly increasing"),
+        "velocities": _F(float, "velocity at each waypoint (K, n)", "units of the reference per s", "zeros"),
+        "accelerations": _F(float, "acceleration at each waypoint (K, n)", "units of the reference per s^2", "zeros"),
+    },
+    "minimum_jerk": {
+        "waypoints": _F(
+            float,
+            "points (K, n), or (K,) for one channel; each segment a minimum-jerk profile at rest at both ends",
+            "units of the reference",
+            "required",
+            ">= 2 points",
+        ),
+        "times": _F(float, "time of each waypoint (K,)", "s", "required", "strictly increasing"),
+    },
+    "noise": {
+        "std": _F(float, "standard deviation of the Gaussian samples", _UNITS, allowed=">= 0"),
+        "seed": _F(int, "integer seed (vmap over it for independent draws)"),
+        "period": _F(float, "a new sample every period, held in between", "s", "sim.dt", "> 0"),
+        "mean": _F(float, "mean of the samples", _UNITS),
+        "channels": _F(float, "number of independent channels", "", allowed="a positive integer (static)"),
+    },
+}
+
+
+def _schema(factory, kind):
+    """Task-file fields of a built-in signal: its keywords, numbers (``seed`` an integer),
+    described by :data:`DOCS`."""
+    docs = DOCS.get(kind, {})
+    return {n: docs.get(n, int if n == "seed" else float) for n in inspect.signature(factory).parameters}
 
 
 for _kind, _factory in REFERENCES.items():
-    _registry.register_reference(_kind, _factory, _schema(_factory))
+    _registry.register_reference(_kind, _factory, _schema(_factory, _kind))
 for _kind, _factory in DISTURBANCES.items():
-    _registry.register_disturbance(_kind, _noise_task if _kind == "noise" else _factory, _schema(_factory))
+    _registry.register_disturbance(_kind, _noise_task if _kind == "noise" else _factory, _schema(_factory, _kind))
 del _kind, _factory

@@ -3,7 +3,8 @@
 A task names a plant, a controller, an optional disturbance, a reference and the simulation
 settings; every numeric field is addressable by a dotted path (``controller.kp``, ``plant.m``,
 ``sim.x0``) for ``--set`` overrides, sweeps and tuning. The schema is in ``docs/tasks.md``;
-:func:`schema` returns it as data. Errors name the file, the key and what was expected.
+:func:`schema` returns it as data and :func:`schema_markdown` as the reference
+``docs/schema.md`` (``jaxctrl schema``). Errors name the file, the key and what was expected.
 
 Non-idealities (``docs/nonidealities.md``): ``[actuator]`` and ``[sensor]`` chains (paths
 ``actuator.saturation``, ``sensor.noise_std``, ...), ``[drift]`` / ``[[drift]]`` (path
@@ -20,6 +21,7 @@ fields go to its factory, checked by its schema, with the task context it asks f
 from __future__ import annotations
 
 import copy
+import inspect
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -70,55 +72,123 @@ SECTIONS = (
     "drift",
     "schedule",
 )
+F = R.Field
+# The fields of the task's own sections: type, meaning, unit, default and allowed values, as the
+# reference docs/schema.md shows them (the kinds' fields live in their registrations).
 SIM_FIELDS = {
-    "dt": "physics step, s (required)",
-    "horizon": "simulated time, s (required)",
-    "x0": "initial plant state (see the plant's state layout)",
-    "integrator": f"one of {INTEGRATORS} (default rk4)",
-    "control_period": "controller period, s, a multiple of dt (default dt)",
-    "metric_samples": "bound the time-domain record to this many points (default: every step, exact)",
-    "blowup": "divergence guard on |y| (default 1e6)",
-    "gradient": f"gradient surrogate of hard non-smooth elements: one of {SG.GRADIENTS} (default exact)",
-    "gradient_width": "relative width of the smooth surrogates (default 0.1)",
-    "smooth_forward": "true: run the smoothed model forward too (default false)",
+    "dt": F(
+        "number", "the physics step: plant, actuator, disturbance and metrics advance by dt", "s", "required", "> 0"
+    ),
+    "horizon": F(
+        "number",
+        "the simulated time: round(horizon / dt) physics steps, rounded up to whole controller periods",
+        "s",
+        "required",
+        "at least 3 controller periods",
+    ),
+    "x0": F(
+        "list of numbers",
+        "initial plant state (the plant's state layout, docs/tasks.md)",
+        "SI units of the state",
+        "the plant's x0",
+        "one value per state",
+    ),
+    "integrator": F(INTEGRATORS, "fixed-step integrator of the plant (mjx_arm: the model's own)", "", '"rk4"'),
+    "control_period": F(
+        "number",
+        "controller period h: the controller runs every h and its output is held (zero-order hold)",
+        "s",
+        "sim.dt",
+        "a whole multiple of dt",
+    ),
+    "metric_samples": F(
+        int,
+        "bound the record the time-domain metrics read to this many samples (static)",
+        "",
+        "every physics step (exact)",
+        ">= 8",
+    ),
+    "blowup": F(
+        "number",
+        "divergence guard on |y|: past it the state freezes and the run is unstable",
+        "units of y",
+        "1e6",
+        "> 0",
+    ),
+    "gradient": F(
+        SG.GRADIENTS, "gradient surrogate of hard non-smooth elements (the forward run is unchanged)", "", '"exact"'
+    ),
+    "gradient_width": F("number", "relative width of the smooth surrogates", "", "0.1", "> 0"),
+    "smooth_forward": F(bool, "run the smoothed model forward too (needs gradient = 'smooth')", "", "false"),
 }
+_U, _NONE = "units of u", "unset (no such element)"
 ACTUATOR_FIELDS = {
-    "delay": "transport delay of the command, s (>= 0)",
-    "max_delay": "largest delay a sweep may set, s (sizes the buffer; default delay)",
-    "saturation": "[lo, hi] command range",
-    "rate_limit": "slew rate, units of u per s (> 0)",
-    "quantization": "command resolution (>= 0)",
-    "dead_zone": "half-width of the dead band (>= 0)",
-    "pwm_period": "PWM carrier period, s (> 0)",
-    "pwm_levels": "[low, high] PWM output levels (default saturation)",
-    "pwm_averaged": "true: the averaged PWM model, no ripple (default false)",
-    "stall_torque": "motor stall torque (> 0; with no_load_speed)",
-    "no_load_speed": "motor no-load speed (> 0; with stall_torque)",
-    "motor_speed": f"how the motor reads the joint speed from y: one of {A.MOTOR_SPEED}",
-    "motor_speed_offset": "index in y of the first joint the motor reads (default 0)",
-    "backlash": "total gear play (>= 0)",
+    "delay": F(
+        float,
+        "transport delay of the command (exact for whole multiples of dt, else interpolated)",
+        "s",
+        _NONE,
+        ">= 0, one number",
+    ),
+    "max_delay": F(float, "largest delay a sweep may set (sizes the buffer; static)", "s", "delay", ">= delay"),
+    "saturation": F(float, "[lo, hi] command range", _U, _NONE, "lo < hi; inf for no limit"),
+    "rate_limit": F(float, "slew-rate limit of the command", "units of u per s", _NONE, "> 0"),
+    "quantization": F(float, "command resolution", _U, _NONE, ">= 0"),
+    "dead_zone": F(float, "half-width of the dead band around zero", _U, _NONE, ">= 0"),
+    "pwm_period": F(float, "PWM carrier period", "s", _NONE, "> 0"),
+    "pwm_levels": F(float, "[low, high] PWM output levels", _U, "saturation", "low < high"),
+    "pwm_averaged": F(bool, "the averaged PWM model, no ripple (static)", "", "false"),
+    "stall_torque": F(
+        float,
+        "motor stall torque T_s: u within [-T_s (1 + w / w_0), T_s (1 - w / w_0)], |u| <= T_s",
+        "N m (or N)",
+        _NONE,
+        "> 0",
+    ),
+    "no_load_speed": F(float, "motor no-load speed w_0 (with stall_torque)", "rad/s (or m/s)", _NONE, "> 0"),
+    "motor_speed": F(
+        A.MOTOR_SPEED,
+        "how the motor reads the joint speed from y: its derivative or y itself (static)",
+        "",
+        '"derivative"',
+    ),
+    "motor_speed_offset": F(int, "index in y of the first joint the motor reads (static)", "", "0", ">= 0"),
+    "backlash": F(float, "total gear play", _U, _NONE, ">= 0"),
 }
+_Y = "units of y"
 SENSOR_FIELDS = {
-    "bias": "constant offset",
-    "noise_std": "standard deviation of additive Gaussian noise (>= 0)",
-    "seed": "integer seed of the noise (vmap over it for independent environments)",
-    "lowpass": "time constant of a first-order filter, s (>= 0)",
-    "quantization": "encoder / ADC resolution (>= 0)",
-    "sample_period": "sample-and-hold period, s (>= 0)",
-    "delay": "measurement delay, s (>= 0)",
-    "max_delay": "largest delay a sweep may set, s (sizes the buffer; default delay)",
+    "bias": F(float, "constant offset added to the measurement", _Y, _NONE),
+    "noise_std": F(float, "standard deviation of additive Gaussian noise", _Y, _NONE, ">= 0"),
+    "seed": F(int, "integer seed of the noise (vmap over it for independent environments)", "", "0"),
+    "lowpass": F(float, "time constant of a first-order filter", "s", _NONE, ">= 0"),
+    "quantization": F(float, "encoder / ADC resolution", _Y, _NONE, ">= 0"),
+    "sample_period": F(float, "sample-and-hold period", "s", _NONE, ">= 0"),
+    "delay": F(float, "measurement delay, at the controller period", "s", _NONE, ">= 0, one number"),
+    "max_delay": F(float, "largest delay a sweep may set (sizes the buffer; static)", "s", "delay", ">= delay"),
 }
 DRIFT_FIELDS = {
-    "path": "the plant field that drifts, e.g. 'plant.gain'",
-    "rate": "linear: units/s; exponential: 1/s",
-    "to": "the value reached at the end of the horizon (instead of rate)",
-    "shape": f"one of {DRIFT_SHAPES} (default linear)",
+    "path": F(str, "the plant field that drifts, e.g. 'plant.gain'", "", "required"),
+    "rate": F(
+        float,
+        "linear: p0 + rate t; exponential: p0 exp(rate t)",
+        "units/s (linear), 1/s (exponential)",
+        "one of rate or to",
+    ),
+    "to": F(
+        float,
+        "the value reached at the end of the horizon (instead of rate)",
+        "units of the field",
+        "one of rate or to",
+    ),
+    "shape": F(DRIFT_SHAPES, "how the field moves over the horizon (static)", "", '"linear"'),
 }
 SCHEDULE_FIELDS = {
-    "times": "knot times, s, increasing",
-    "interpolation": f"one of {INTERPOLATIONS} (default piecewise_constant)",
-    "bumpless": "true (default): a PID's integral absorbs gain changes",
-    "<controller field>": "one value per knot",
+    "times": F(float, "knot times", "s", "required", "increasing"),
+    "interpolation": F(
+        INTERPOLATIONS, "between knots: hold the last knot's value, or interpolate (static)", "", '"piecewise_constant"'
+    ),
+    "bumpless": F(bool, "a PID's integral absorbs the gain changes, so u does not jump (static)", "", "true"),
+    "<controller field>": F(float, "the scheduled controller field: one value per knot", "the field's", "required"),
 }
 BOOL_FIELDS = {"discrete", "reset_on_step", "pwm_averaged", "smooth_forward", "bumpless"}
 INT_FIELDS = {"seed", "motor_speed_offset"}
@@ -187,6 +257,175 @@ KINDS_BEGIN = "<!-- kinds: generated by jaxctrl.tasks.kinds_markdown() -->"
 KINDS_END = "<!-- /kinds -->"
 
 
+# The top-level keys of a task file (SECTIONS), for the reference.
+SECTION_DOCS = {
+    "name": F(str, "the task's name", "", "the file name"),
+    "description": F(str, "one line shown by `jaxctrl tasks` (more lines: the task's notes)", "", '""'),
+    "plant": F("table", "the plant: kind = ... and its fields", "", "required"),
+    "controller": F("table", "the controller: kind = ... and its fields", "", "required"),
+    "reference": F("table", "the reference signal r(t): kind = ... and its fields", "", "required"),
+    "disturbance": F("table", "a load d(t) added to the plant input (u + d): kind = ... and its fields", "", "zero"),
+    "sim": F("table", "simulation settings", "", "required"),
+    "sweep": F("table", "gain / parameter sweep (`jaxctrl sweep`)", "", "none"),
+    "tune": F("table", "gradient tuning (`jaxctrl tune`)", "", "none"),
+    "actuator": F("table", "actuator non-idealities between the controller and the plant", "", "ideal"),
+    "sensor": F("table", "sensor non-idealities between the plant and the controller", "", "ideal"),
+    "drift": F("table or array of tables", "plant parameters that drift over the horizon", "", "none"),
+    "schedule": F("table", "controller fields as functions of time (gain schedule)", "", "none"),
+    "expect": F(
+        "table", "the task's claims about its own result (checked by the tests; the simulation ignores it)", "", "none"
+    ),
+}
+# [sweep] and its [[sweep.axes]] (validated by jaxctrl.sweeps.parse: keys _spec.SWEEP_KEYS, AXIS_KEYS).
+SWEEP_FIELDS = {
+    "axes": F("array of tables", "the swept parameters, [[sweep.axes]] (below)", "", "required", "at least one"),
+    "samples": F(
+        int,
+        "points drawn for the sampled axes (axes with lin / log and no n)",
+        "",
+        "required with sampled axes",
+        ">= 1",
+    ),
+    "method": F(("random", "latin_hypercube", "sobol"), "how the sampled axes are drawn (seeded)", "", '"sobol"'),
+    "seed": F(int, "seed of the sampler", "", "0", ">= 0"),
+    "metric": F(
+        str,
+        "metric of the map's overlay and of the best point (lowest wins)",
+        "",
+        '"ise"',
+        "a float metric of jaxctrl simulate",
+    ),
+    "metric_samples": F(
+        int,
+        "samples per rollout the time-domain metrics read (decimated record)",
+        "",
+        "sim.metric_samples, at most 128",
+        ">= 1",
+    ),
+    "unroll": F(int, "lax.scan unroll", "", "16 on accelerators, 1 on CPUs and for MJX", ">= 1"),
+    "variables": F(
+        "list of strings", "metrics to keep (stable, classification and metric always kept)", "", "every metric"
+    ),
+    "memory_budget": F(
+        "integer or string", "bytes per device for one chunk ('2GB', '512MiB')", "", "measured from the device", "> 0"
+    ),
+    "chunk": F(int, "most points per chunk", "", "from the memory budget", ">= 1"),
+}
+SWEEP_AXIS_FIELDS = {
+    "path": F(str, "dotted path of a numeric parameter (controller.kp, plant.m, sim.x0, ...)", "", "required"),
+    "lin": F(
+        float,
+        "[lo, hi], linear; with n a grid axis, without n a sampled axis",
+        "the parameter's",
+        "one of lin, log, values",
+        "lo != hi",
+    ),
+    "log": F(
+        float,
+        "[lo, hi], logarithmic; with n a grid axis, without n a sampled axis",
+        "the parameter's",
+        "one of lin, log, values",
+        "0 < lo, hi",
+    ),
+    "n": F(int, "grid points on [lo, hi]", "", "unset: a sampled axis", ">= 1"),
+    "values": F(
+        float,
+        "explicit values (a grid axis)",
+        "the parameter's",
+        "one of lin, log, values",
+        "distinct; integers for an integer parameter",
+    ),
+    "reduce": F(("mean", "max"), "a scenario axis, reduced inside the sweep", "", "unset: a dimension"),
+    "index": F(
+        int, "one entry of a vector parameter (coordinate path[index])", "", "unset: a scalar parameter", ">= 0"
+    ),
+    "scale": F(("lin", "log"), "how plots draw a values axis", "", '"lin"'),
+}
+# [tune] (validated by jaxctrl.commands.tune.parse: keys TUNE_KEYS, SCENARIO_KEYS, loss TERMS).
+TUNE_FIELDS = {
+    "params": F(
+        "list of strings",
+        "dotted paths of the tuned parameters, e.g. ['controller.kp', 'controller.ki']",
+        "",
+        "required",
+        "real-valued parameters, each once",
+    ),
+    "loss": F("table", "weighted terms {term = weight}, [tune.loss] (below)", "", "{ise = 1.0}"),
+    "steps": F(int, "optimiser iterations", "", "200", ">= 1"),
+    "optimizer": F(str, "optax optimiser name", "", '"adam"'),
+    "learning_rate": F(
+        "number or table", "a number, or {schedule = '<optax schedule>', ...its arguments}", "", "0.05", "> 0"
+    ),
+    "bounds": F(
+        "table", "{path = [lo, hi]} per tuned parameter (quote dotted keys)", "the parameter's", "none", "lo < hi"
+    ),
+    "parameterization": F(
+        "string or table",
+        "'auto' (log for positive gains), 'log', 'lin', or a table per path",
+        "",
+        '"auto"',
+        '"auto" | "log" | "lin"',
+    ),
+    "starts": F(int, "number of starting points (one vmapped program)", "", "1", ">= 1"),
+    "init": F(
+        ("random", "sobol", "grid", "zn", "simc", "amigo", "cohen_coon"),
+        "how the starts are spread, or a classical rule's gains as the start",
+        "",
+        '"random"',
+    ),
+    "seed": F(int, "seed of the random starts", "", "0", ">= 0"),
+    "scenarios": F(
+        "array of tables", "[[tune.scenarios]] axes (below): the loss is robust over their product", "", "none"
+    ),
+    "reduce": F(("mean", "max", "cvar"), "how the scenarios' losses combine (max: smooth)", "", '"mean"'),
+    "alpha": F(float, "cvar: the fraction of worst scenarios averaged", "", "0.2", "(0, 1]"),
+    "temperature": F(float, "smooth-max temperature, relative", "", "0.05", "> 0"),
+    "overshoot_max": F(float, "constraint (penalty): smooth overshoot at most this", "%", "none", "> 0"),
+    "u_max": F(float, "constraint (penalty): largest |u| at most this", "units of u", "none", "> 0"),
+    "ms_max": F(
+        float,
+        "constraint (penalty): sensitivity peak Ms at most this (PID-family loops with a linear model)",
+        "",
+        "none",
+        "> 1",
+    ),
+    "penalty": F(float, "weight of the constraint penalties, in units of the loss", "", "100.0", "> 0"),
+    "smooth_width": F(float, "width w of the smooth overshoot / settling / switch terms", "", "0.01", "> 0"),
+    "clip": F("number or false", "global-norm gradient clip; false: none", "", "1.0", "> 0"),
+    "normalize": F(bool, "divide the loss by its value at the start", "", "true"),
+    "mode": F(("auto", "reverse", "forward"), "differentiation mode", "", '"auto"'),
+    "checkpoint_every": F(
+        int,
+        "iterations between checkpoints and progress updates",
+        "",
+        "the largest divisor of steps up to 10",
+        "a divisor of steps",
+    ),
+    "x64": F(bool, "run in float64", "", "false"),
+}
+TUNE_SCENARIO_FIELDS = {
+    "path": F(str, "dotted path of the scenario parameter", "", "required"),
+    "values": F(float, "its values", "the parameter's", "one of values, lin, log", "integers for an integer leaf"),
+    "lin": F(float, "[lo, hi], n values linearly spaced", "the parameter's", "one of values, lin, log"),
+    "log": F(float, "[lo, hi], n values log-spaced", "the parameter's", "one of values, lin, log", "0 < lo, hi"),
+    "n": F(int, "points on [lo, hi]", "", "required with lin / log", ">= 1"),
+}
+# The terms of [tune.loss] (jaxctrl.tuning.loss.TERMS), e = r - y, sums over the physics steps.
+LOSS_TERMS = {
+    "iae": "sum |e| dt",
+    "ise": "sum e^2 dt",
+    "itae": "sum t |e| dt",
+    "effort": "sum u^2 dt (applied input)",
+    "sse": "sum e^2 (DiffTune's loss)",
+    "tracking": "sqrt(sum e^2 / steps): RMS tracking error",
+    "max_abs_error": "max |e|",
+    "overshoot": "smooth overshoot, percent: 100 w softplus(max_k z_k / w), z_k = sign(D) (y_k - y_f) / |D|",
+    "settling_time": "smooth settling time, s: dt sum_k max_{j >= k} sigmoid(x_j)",
+    "switches": "smooth count of sign changes of u",
+    "SECTION.FIELD": "the value of a params leaf (summed), e.g. controller.ki = -1",
+}
+
+
 def kinds_markdown() -> str:
     """The generated kinds table of ``docs/tasks.md``: every built-in kind and its fields."""
     lines = [KINDS_BEGIN, "", "| section | kind | fields |", "|---|---|---|"]
@@ -194,6 +433,229 @@ def kinds_markdown() -> str:
         for name, fields in _kind_fields(section, builtin_only=True).items():
             lines.append(f"| {section} | `{name}` | {', '.join(f'`{f}`' for f in fields) or '(none)'} |")
     return "\n".join([*lines, "", KINDS_END])
+
+
+# ------------------------------------------------------------------ the reference, docs/schema.md
+SCHEMA_COMMAND = "jaxctrl schema > docs/schema.md"
+_TYPE_NAMES = {float: "number or list", int: "integer", bool: "boolean", str: "string", object: "any"}
+
+
+@dataclass(frozen=True)
+class Row:
+    """One key of the reference: what ``docs/schema.md`` shows in a table row."""
+
+    key: str
+    type: str
+    unit: str
+    default: str
+    allowed: str
+    meaning: str
+
+
+def _literal(v) -> str:
+    """``v`` as TOML writes it (a default from a signature)."""
+    if v is None:
+        return "unset"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(v)
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, tuple | list):
+        return "[" + ", ".join(_literal(x) for x in v) + "]"
+    return repr(v)
+
+
+def _row(key, spec, defaults=None) -> Row:
+    """A :class:`Row` from a :class:`~jaxctrl.registry.Field` (or a bare description) and the
+    factory's signature defaults (``None``: a section of the task itself)."""
+    f = spec if isinstance(spec, R.Field) else R.Field(object, str(spec))
+    t = f.type
+    typ = "string" if isinstance(t, tuple) else t if isinstance(t, str) else _TYPE_NAMES.get(t, "any")
+    allowed = []
+    if isinstance(t, tuple):
+        allowed.append(" | ".join(f'"{c}"' for c in t))
+    elif t is bool and not f.allowed:
+        allowed.append("true | false")
+    if f.allowed:
+        allowed.append(f.allowed)
+    if f.default:
+        default = f.default
+    elif defaults is not None and key in defaults:
+        d = defaults[key]
+        default = "required" if d is inspect.Parameter.empty else _literal(d)
+    else:
+        default = "unset"
+    return Row(key, typ, f.unit, default, "; ".join(allowed), f.doc)
+
+
+def _first_line(obj) -> str:
+    doc = inspect.getdoc(obj) or ""
+    return doc.strip().split("\n\n")[0].replace("\n", " ")
+
+
+def _kind_entry(section: str, kind: R.Kind) -> dict:
+    factory = kind.load()
+    fields, open_ = kind.fields(factory)
+    defaults = R.signature_defaults(factory)
+    summary = next((s for s in map(_first_line, (factory, *getattr(factory, "forwards", ()))) if s), "")
+    target = kind.factory if isinstance(kind.factory, str) else R._describe(kind.factory)
+    return {
+        "section": section,
+        "kind": kind.name,
+        "factory": target,
+        "summary": summary,
+        "open": open_,
+        "rows": [_row(n, f, defaults) for n, f in fields.items()],
+    }
+
+
+def _table_entry(section, title, intro, fields) -> dict:
+    return {"section": section, "title": title, "intro": intro, "rows": [_row(k, v) for k, v in fields.items()]}
+
+
+def _own_sections() -> list[str]:
+    """The sections that are a table of fixed fields (``<SECTION>_FIELDS`` in this module)."""
+    own = [s for s in SECTIONS if s not in ("sweep", "tune")]  # those two have their own tables below
+    return [s for s in own if isinstance(globals().get(f"{s.upper()}_FIELDS"), dict)]
+
+
+def reference(builtin_only: bool = True) -> list[dict]:
+    """The task-file reference as data: every section, key and kind, in the order of
+    ``docs/schema.md``. Each entry is a section's table (``title``, ``intro``, ``rows``) or a kind
+    (``section``, ``kind``, ``factory``, ``summary``, ``rows``); a row is a :class:`Row`.
+
+    Kinds come from the registry (``builtin_only``: jaxctrl's own), their fields from their
+    schemas and their defaults from the factories' signatures (:func:`jaxctrl.registry.signature_defaults`).
+    """
+    from jaxctrl.commands import tune as T
+    from jaxctrl.sweeps import _spec as S
+    from jaxctrl.tuning.loss import TERMS
+
+    out = [_table_entry("top", "Top-level keys", "A task file's keys: two strings and these tables.", SECTION_DOCS)]
+    for section in _own_sections():
+        fields = dict(globals()[f"{section.upper()}_FIELDS"])
+        if section in ("actuator", "sensor"):
+            fields["elements"] = R.Field("array of tables", ELEMENTS_FIELD.replace("SECTION", section), "", "none")
+        title = {"drift": "[drift] or [[drift]]"}.get(section, f"[{section}]")
+        out.append(_table_entry(section, title, _INTROS.get(section, ""), fields))
+        entries = globals().get(f"{section.upper()}_ENTRY_FIELDS")
+        if isinstance(entries, dict):
+            out.append(_table_entry(section, f"[{section}] entries", "The fields of each entry.", entries))
+    for section in ("plant", "controller", "reference", "disturbance", "element"):
+        for kind in R.kinds(section).values():
+            if kind.builtin or not builtin_only:
+                out.append(_kind_entry(section, kind))
+    sweep = {k: SWEEP_FIELDS.get(k, "") for k in S.SWEEP_KEYS}
+    axis = {k: SWEEP_AXIS_FIELDS.get(k, "") for k in S.AXIS_KEYS}
+    out.append(_table_entry("sweep", "[sweep]", _INTROS["sweep"], sweep))
+    out.append(_table_entry("sweep", "[[sweep.axes]]", _INTROS["sweep.axes"], axis))
+    tune = {k: TUNE_FIELDS.get(k, T.TUNE_KEYS[k]) for k in T.TUNE_KEYS}
+    loss = {k: R.Field("number", LOSS_TERMS.get(k, ""), "", "") for k in (*TERMS, "SECTION.FIELD")}
+    scen = {k: TUNE_SCENARIO_FIELDS.get(k, "") for k in T.SCENARIO_KEYS}
+    out.append(_table_entry("tune", "[tune]", _INTROS["tune"], tune))
+    out.append(_table_entry("tune", "[tune.loss]", _INTROS["tune.loss"], loss))
+    out.append(_table_entry("tune", "[[tune.scenarios]]", _INTROS["tune.scenarios"], scen))
+    return out
+
+
+_INTROS = {
+    "sim": "Simulation settings; only `sim.x0` is a parameter (sweepable, differentiable), the rest is static.",
+    "actuator": (
+        "The built-in actuator chain, applied at the physics step in the order delay, saturation, rate_limit, "
+        "quantization, dead_zone, PWM, motor, backlash (docs/nonidealities.md); each field is `actuator.FIELD`."
+    ),
+    "sensor": (
+        "The built-in sensor chain, applied at the controller period in the order bias, noise, lowpass, "
+        "quantization, sample_period, delay; the controller sees the sensor, the metrics the true output."
+    ),
+    "drift": "One table, or an array of tables for several fields; give exactly one of rate or to.",
+    "schedule": "Controller fields as functions of time, evaluated at each controller update.",
+    "sweep": "Validated by `jaxctrl sweep` (docs/sweep.md).",
+    "sweep.axes": "One table per swept parameter; give exactly one of lin, log or values.",
+    "tune": "Validated by `jaxctrl tune` (docs/tuning.md).",
+    "tune.loss": (
+        "Each key is a term and its weight (a number); y_f is the mean output over the last 5 % of the horizon, "
+        "D = y_f - y(0), w = smooth_width (docs/tuning.md)."
+    ),
+    "tune.scenarios": "One table per scenario axis; give values, or lin / log with n.",
+}
+_HEADINGS = {
+    "plant": "Plants: [plant] kind = ...",
+    "controller": "Controllers: [controller] kind = ...",
+    "reference": "References: [reference] kind = ...",
+    "disturbance": "Disturbances: [disturbance] kind = ...",
+    "element": "Elements: [[actuator.elements]] / [[sensor.elements]] kind = ...",
+}
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _rows_markdown(rows) -> list[str]:
+    if not rows:
+        return ["(no fields)"]
+    lines = ["| key | type | unit | default | allowed | meaning |", "|---|---|---|---|---|---|"]
+    for r in rows:
+        cells = [f"`{r.key}`", r.type, r.unit, r.default, r.allowed, r.meaning]
+        lines.append("| " + " | ".join(_cell(c) for c in cells) + " |")
+    return lines
+
+
+def schema_markdown(builtin_only: bool = True) -> str:
+    """``docs/schema.md``: every section, key and built-in kind of a task file, with its type,
+    unit, default, allowed values and meaning (:func:`reference`). ``jaxctrl schema`` prints it.
+    """
+    entries = reference(builtin_only)
+    lines = [
+        "# Task-file reference",
+        "",
+        f"<!-- generated by jaxctrl.tasks.schema_markdown(); do not edit: change the schemas in the code, then run "
+        f"`{SCHEMA_COMMAND}` -->",
+        "",
+        "Every section and key a task file may hold, generated from the schemas the loader validates with (the",
+        "kinds' registrations, `jaxctrl/tasks.py`, the `[sweep]` and `[tune]` parsers). Units are SI; \"units of",
+        'u" / "units of y" are those of the plant\'s input and output (N, N m, K, ...). `default` is what an absent',
+        "key means; `required` keys must be given. Numbers may be lists where a field is per channel or per",
+        "joint. Sign, time and metric conventions: [conventions.md](conventions.md); the narrative:",
+        "[tasks.md](tasks.md).",
+        "",
+        kinds_markdown(),
+    ]
+    section = None
+    for e in entries:
+        if "kind" in e:
+            if e["section"] != section:
+                section = e["section"]
+                lines += ["", f"## {_HEADINGS[section]}"]
+            lines += ["", f"### {section} `{e['kind']}`", ""]
+            if e["summary"]:
+                lines += [e["summary"], ""]
+            note = "; unknown fields pass to the factory (`**kwargs`)" if e["open"] else ""
+            lines += [f"Factory: `{e['factory']}`{note}.", ""]
+            lines += _rows_markdown(e["rows"])
+            continue
+        section = None
+        lines += ["", f"## {e['title']}", ""]
+        if e["intro"]:
+            lines += [e["intro"], ""]
+        lines += _rows_markdown(e["rows"])
+    if not any(e.get("section") == "element" and "kind" in e for e in entries):
+        lines += [
+            "",
+            f"## {_HEADINGS['element']}",
+            "",
+            "No built-in element kinds; register one with",
+            '`jc.register_element` or name a factory as `kind = "package.module:factory"` (docs/extending.md).',
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def reference_json(builtin_only: bool = True) -> list[dict]:
+    """:func:`reference` as plain JSON data (rows as dicts)."""
+    return [{**e, "rows": [r.__dict__ for r in e["rows"]]} for e in reference(builtin_only)]
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -711,7 +1173,7 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
             _check_numeric(where, f"sim.{key}", v)
     for key in ("dt", "horizon"):
         if key not in sim:
-            _err(where, f"sim.{key}", f"missing; {SIM_FIELDS[key]}")
+            _err(where, f"sim.{key}", f"missing; {SIM_FIELDS[key].doc} (s, required)")
         if not _is_number(sim[key]) or not sim[key] > 0 or not math.isfinite(sim[key]):
             _err(where, f"sim.{key}", f"expected a positive number, got {sim[key]!r}")
     dt = float(sim["dt"])

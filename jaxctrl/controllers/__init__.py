@@ -31,23 +31,31 @@ def pd(kp=1.0, kd=0.0, **kw):
 
 # Task-file kinds, in the order `jaxctrl.tasks.schema()` lists them.
 _registry.register_controller("none", open_loop, {})
-_registry.register_controller("bang_bang", bang_bang, _kinds.schema(("u_on", "u_off", "hysteresis", "on_when")))
-_registry.register_controller("nonlinear_p", nonlinear_p, _kinds.schema(("k", "law", "scale", "u_bias")))
-_registry.register_controller("habituation", habituation, _kinds.schema(("kp", "kh", "u_bias")))
-_registry.register_controller("wall_follower", _kinds.wall_follower_task, _kinds.schema(("k1", "k2", "v0")))
 _registry.register_controller(
-    "dubins_tracking", dubins_tracking, _kinds.schema(("kp", "kd", "k_theta", "k_omega", "m", "J"))
+    "bang_bang", bang_bang, _kinds.schema(("u_on", "u_off", "hysteresis", "on_when"), "bang_bang")
+)
+_registry.register_controller("nonlinear_p", nonlinear_p, _kinds.schema(("k", "law", "scale", "u_bias"), "nonlinear_p"))
+_registry.register_controller("habituation", habituation, _kinds.schema(("kp", "kh", "u_bias"), "habituation"))
+_registry.register_controller(
+    "wall_follower", _kinds.wall_follower_task, _kinds.schema(("k1", "k2", "v0"), "wall_follower")
+)
+_registry.register_controller(
+    "dubins_tracking", dubins_tracking, _kinds.schema(("kp", "kd", "k_theta", "k_omega", "m", "J"), "dubins_tracking")
 )
 for _kind, _gains in PID_KINDS.items():
     _fields = _gains + STANDARD_FIELDS[_kind] + _kinds.PID_COMMON
     _registry.register_controller(_kind, _kinds.pid_kind(_kind), _kinds.schema(_fields))
 _registry.register_controller(
-    "predictor", _kinds.predictor_task, _kinds.schema(_kinds.PID_GAINS + _kinds.PID_COMMON + ("lag", "rate_filter"))
+    "predictor",
+    _kinds.predictor_task,
+    _kinds.schema(_kinds.PID_GAINS + _kinds.PID_COMMON + ("lag", "rate_filter"), "predictor"),
 )
 _registry.register_controller(
     "smith",
     _kinds.smith_task,
-    _kinds.schema(_kinds.PID_GAINS + _kinds.PID_COMMON + ("model_gain", "model_tau", "model_delay", "max_delay")),
+    _kinds.schema(
+        _kinds.PID_GAINS + _kinds.PID_COMMON + ("model_gain", "model_tau", "model_delay", "max_delay"), "smith"
+    ),
 )
 for _kind in ("joint_pid", "pd_gravity", "computed_torque", "feedforward_torque", "osc", "force"):
     _registry.register_controller(_kind, f"jaxctrl.controllers.model_based:{_kind}_task")

@@ -18,7 +18,7 @@ import numpy as np
 from jaxctrl.controllers.compensation import predictor, smith
 from jaxctrl.controllers.pid import ANTI_WINDUP, DERIVATIVE_ON, FEEDFORWARD, FORMS, PID_KINDS, pid
 from jaxctrl.controllers.simple import LAWS, ON_WHEN, wall_follower
-from jaxctrl.registry import ConfigError
+from jaxctrl.registry import ConfigError, Field
 
 PID_GAINS = ("kp", "ki", "kd", "K", "Ti", "Td")
 PID_COMMON = (
@@ -65,9 +65,197 @@ _NOT_JOINT_PID = {
 }
 
 
-def schema(names) -> dict:
-    """``{field: type}`` for the registry: numbers, except the choices and flags of :data:`TYPES`."""
-    return {n: TYPES.get(n, float) for n in names}
+F = Field
+_U = "units of u"
+_LIMIT = "the actuator's saturation when anti_windup is set, else "
+# What each field of a built-in controller means: DOCS[kind][field], then COMMON[field] (the
+# PID family's fields, shared by p, pi, pd, pid, predictor and smith). The defaults come from the
+# factories' signatures unless a Field says otherwise. The reference docs/schema.md is made of these.
+COMMON = {
+    "kp": F(float, "proportional gain: u = kp e + ki int(e) + kd de/dt, e = r - y", "units of u per unit of e"),
+    "ki": F(float, "integral gain", "units of u per unit of e per s"),
+    "kd": F(float, "derivative gain", "units of u s per unit of e"),
+    "K": F(
+        float,
+        "gain of the standard form (kp = K, ki = K / Ti, kd = K Td); needs form = 'standard'",
+        "units of u per unit of e",
+        "1.0",
+    ),
+    "Ti": F(float, "integral time of the standard form; inf: no integral action", "s", "inf", "> 0 or inf"),
+    "Td": F(float, "derivative time of the standard form", "s", "0.0", ">= 0"),
+    "form": F(FORMS, "'parallel' takes kp, ki, kd; 'standard' takes K, Ti, Td (static)"),
+    "derivative_on": F(DERIVATIVE_ON, "differentiate the error c_weight r - y, or -y only (no kick on a step)"),
+    "derivative_filter": F(
+        float, "time constant Tf of the first-order filter on the derivative; 0: none", "s", allowed=">= 0"
+    ),
+    "b_weight": F(float, "set-point weight of the proportional term: P = kp (b_weight r - y)"),
+    "c_weight": F(float, "set-point weight of the derivative term: s = c_weight r - y"),
+    "u_bias": F(float, "constant added to the output", _U),
+    "u_min": F(float, "lower output limit (the output is clipped)", _U, _LIMIT + "-inf", "< u_max; -inf: none"),
+    "u_max": F(float, "upper output limit (the output is clipped)", _U, _LIMIT + "inf", "> u_min; inf: none"),
+    "anti_windup": F(ANTI_WINDUP, "integrator windup cure while the output is clipped (static)"),
+    "tracking_gain": F(float, "back-calculation rate; 0: ki / kp (1 / Ti)", "1/s", allowed=">= 0"),
+    "feedforward": F(FEEDFORWARD, "'reference_rate' adds feedforward_gain dr/dt to the output (static)"),
+    "feedforward_gain": F(float, "weight of the reference rate dr/dt in the output", "units of u s per unit of r"),
+    "reset_on_step": F(bool, "zero the integral when the reference jumps by more than reset_threshold (static)"),
+    "reset_threshold": F(
+        float, "jump that resets the integral; 0: 1e-3 max(|r_k|, |r_k-1|)", "units of r", allowed=">= 0"
+    ),
+}
+_ARM_LIMIT = "the model's motor torque limits"
+_PAYLOAD = {
+    "model_payload": F(
+        float,
+        "payload mass of the controller's model (its M, h, g); a mismatch with the plant's "
+        "payload_mass is the model error",
+        "kg",
+        "the plant's payload",
+        ">= 0",
+    ),
+    "model_payload_com": F(float, "centre of mass of that payload in the payload body frame (3,)", "m", "the plant's"),
+}
+_ARM_LIMITS = {
+    "u_min": F(float, "lower torque limit per joint (the output is clipped)", "N m", _ARM_LIMIT),
+    "u_max": F(float, "upper torque limit per joint (the output is clipped)", "N m", _ARM_LIMIT),
+}
+_JOINT = "per joint (a scalar applies to every joint)"
+DOCS = {
+    "bang_bang": {
+        "u_on": F(float, "output while ON", _U),
+        "u_off": F(float, "output while OFF (it starts OFF)", _U),
+        "hysteresis": F(
+            float, "half-width of the band around r inside which the last output is kept", "units of y", allowed=">= 0"
+        ),
+        "on_when": F(ON_WHEN, "'below': ON when y < r - hysteresis (a heater); 'above': ON when y > r + hysteresis"),
+    },
+    "nonlinear_p": {
+        "k": F(float, "gain: u = u_bias + k f(e)", _U),
+        "law": F(LAWS, "f(e) = sign(e) sqrt(|e|) (finite-time stop) or tanh(e / scale) (bounded effort)"),
+        "scale": F(float, "error scale of the law", "units of e", allowed="> 0"),
+        "u_bias": COMMON["u_bias"],
+    },
+    "habituation": {
+        "kp": F(
+            float,
+            "gain towards the working setpoint s = r + delta: u = u_bias + kp (s - y)",
+            "units of u per unit of y",
+        ),
+        "kh": F(float, "habituation rate: delta' = kh (y - s)", "1/s"),
+        "u_bias": COMMON["u_bias"],
+    },
+    "wall_follower": {
+        "k1": F(float, "heading gain: omega = -k1 h - (k2 / v0)(y - r)", "1/s"),
+        "k2": F(float, "distance gain (e'' + k1 e' + k2 e = 0; critical at k1 = 2 sqrt(k2))", "1/s^2"),
+        "v0": F(float, "the vehicle's speed the law assumes", "m/s", "the unicycle plant's v0 (else 1.0)"),
+    },
+    "dubins_tracking": {
+        "kp": F(float, "position gain: F = m (kp e_p.b + kd e_v.b + a_r.b)", "1/s^2"),
+        "kd": F(float, "velocity gain", "1/s"),
+        "k_theta": F(float, "heading gain: M = J (k_theta e_th + k_omega e_w + w_r')", "1/s^2"),
+        "k_omega": F(float, "yaw-rate gain", "1/s"),
+        "m": F(float, "mass of the controller's model of the car", "kg"),
+        "J": F(float, "yaw inertia of the controller's model of the car", "kg m^2"),
+    },
+    "predictor": {
+        "lag": F(
+            float,
+            "look-ahead: the PID sees y + lag dy/dt",
+            "s",
+            "the loop's dead time (plant + actuator + sensor delay)",
+        ),
+        "rate_filter": F(float, "time constant of the filter on the rate estimate; 0: none", "s", allowed=">= 0"),
+    },
+    "smith": {
+        "model_gain": F(
+            float,
+            "gain of the predictor's FOPDT model",
+            "units of y per unit of u",
+            "the fopdt plant's gain (required on other plants)",
+        ),
+        "model_tau": F(float, "time constant of the model", "s", "the fopdt plant's tau (required on other plants)"),
+        "model_delay": F(float, "dead time of the model", "s", "the loop's dead time", ">= 0"),
+        "max_delay": F(float, "largest model_delay a sweep may set (sizes the delay line; static)", "s", "model_delay"),
+    },
+    "joint_pid": {
+        "kp": F(float, f"proportional gain {_JOINT}: tau = kp e + ki int(e) + kd de", "N m/rad"),
+        "ki": F(float, f"integral gain {_JOINT}", "N m/(rad s)"),
+        "kd": F(float, f"derivative gain {_JOINT}", "N m s/rad"),
+        "u_bias": F(float, "constant torque added per joint", "N m"),
+        "anti_windup": COMMON["anti_windup"],
+        "tracking_gain": COMMON["tracking_gain"],
+        "derivative_on": F(DERIVATIVE_ON, "'error': de = qd_d - qd; 'measurement': de = -qd"),
+        **_ARM_LIMITS,
+    },
+    "pd_gravity": {
+        "kp": F(float, f"stiffness {_JOINT}: tau = kp e + kd de + g~(q)", "N m/rad"),
+        "kd": F(float, f"damping {_JOINT}", "N m s/rad"),
+        **_PAYLOAD,
+        **_ARM_LIMITS,
+    },
+    "computed_torque": {
+        "kp": F(float, f"{_JOINT}: tau = M~(q)(qdd_d + kp e + ki int(e) + kd de) + h~(q, qd)", "1/s^2"),
+        "ki": F(float, _JOINT, "1/s^3"),
+        "kd": F(float, _JOINT, "1/s"),
+        **_PAYLOAD,
+        **_ARM_LIMITS,
+    },
+    "feedforward_torque": {
+        "kp": F(
+            float, f"{_JOINT}: tau = M~(q_d) qdd_d + h~(q_d, qd_d) + kp e + kd de (0: pure feedforward)", "N m/rad"
+        ),
+        "kd": F(float, _JOINT, "N m s/rad"),
+        **_PAYLOAD,
+        **_ARM_LIMITS,
+    },
+    "osc": {
+        "kp": F(float, "task-space stiffness: a* = xdd_d + kd (xd_d - xd) + nu kp (x_d - x)", "1/s^2"),
+        "kd": F(float, "task-space damping", "1/s"),
+        "vmax": F(
+            float,
+            "speed cap of the spring's demand, nu = min(1, vmax / |kp e / kd|); inf: off",
+            "m/s",
+            allowed="> 0 or inf",
+        ),
+        "ko_p": F(float, "orientation stiffness (orientation = 'hold')", "1/s^2"),
+        "ko_d": F(float, "orientation damping", "1/s"),
+        "kp_null": F(float, "null-space stiffness towards the posture", "1/s^2"),
+        "kd_null": F(float, "null-space damping", "1/s"),
+        "posture": F(float, "null-space posture q_p (nq,)", "rad", "the initial joint configuration"),
+        "orientation": F(str, "'hold': keep the site's initial orientation; 'free': position only"),
+        "axes": F(str, "the controlled position axes, letters of 'xyz'"),
+        "singular_damping": F(
+            float, "lambda of Lambda = (J M^-1 J^T + lambda I)^-1 near singularities", allowed=">= 0"
+        ),
+        **_PAYLOAD,
+        **_ARM_LIMITS,
+    },
+    "force": {
+        "kp": F(float, "x, y stiffness holding the site where it started", "N/m"),
+        "kd": F(float, "x, y damping", "N s/m"),
+        "kd_z": F(float, "damping of the approach along z", "N s/m"),
+        "kfp": F(float, "proportional force-feedback gain on F_e = F_d - F_tip"),
+        "kfi": F(float, "integral force-feedback gain", "1/s"),
+        "ko_p": F(float, "orientation stiffness", "N m/rad"),
+        "ko_d": F(float, "orientation damping", "N m s/rad"),
+        "kd_null": F(float, "joint damping: tau -= kd_null qd", "N m s/rad"),
+        "force_sensor": F(str, "name of the plant's touch sensor (a scalar normal force the plant outputs)"),
+        **_PAYLOAD,
+        **_ARM_LIMITS,
+    },
+}
+
+
+def field(kind: str, name: str, typ=None) -> Field:
+    """The registry :class:`Field` of controller ``kind``'s ``name``: its description from
+    :data:`DOCS` / :data:`COMMON`, with type ``typ`` (default: :data:`TYPES`, else a number)."""
+    doc = DOCS.get(kind, {}).get(name) or COMMON.get(name) or Field()
+    return doc._replace(type=TYPES.get(name, float) if typ is None else typ)
+
+
+def schema(names, kind: str | None = None) -> dict:
+    """``{field: Field}`` for the registry: numbers, except the choices and flags of :data:`TYPES`,
+    described by :data:`DOCS` (``kind``'s own) and :data:`COMMON`."""
+    return {n: field(kind, n) for n in names}
 
 
 def _pid_kw(kind, kw, *, where, gradient, gradient_width, bumpless, saturation) -> dict:
@@ -123,6 +311,7 @@ def pid_kind(kind: str):
         return pid(**_pid_kw(kind, kw, saturation=saturation, **ctx))
 
     factory.__name__ = factory.__qualname__ = f"{kind}_task"
+    factory.forwards = (pid,)  # its defaults, for the reference
     return factory
 
 
@@ -168,3 +357,9 @@ def wall_follower_task(*, plant, **kw):
     if "v0" not in kw and plant.kind == "unicycle":
         kw["v0"] = float(np.asarray(plant.params["v0"]))
     return wall_follower(**kw)
+
+
+# The functions the task factories pass their fields to: their signatures hold the defaults.
+predictor_task.forwards = (predictor, pid)
+smith_task.forwards = (smith, pid)
+wall_follower_task.forwards = (wall_follower,)

@@ -45,6 +45,7 @@ import numpy as np
 
 from jaxctrl import registry as _R
 from jaxctrl._types import Controller, Plant
+from jaxctrl.controllers import _kinds
 from jaxctrl.controllers.pid import ANTI_WINDUP, DERIVATIVE_ON, windup_increment
 from jaxctrl.plants.mjx import Arm, arm_of
 from jaxctrl.registry import ConfigError
@@ -594,7 +595,9 @@ def _task_kind(kind: str):
         return _R.call(factory, where, "controller", args=(plant,), kwargs=kw, catch=(ValueError,))
 
     from_task.__name__ = from_task.__qualname__ = f"{kind}_task"
-    from_task.schema = {key: (STRINGS[key] or str) if key in STRINGS else float for key in fields(kind)}
+    typ = {key: (STRINGS[key] or str) if key in STRINGS else float for key in fields(kind)}
+    from_task.schema = {key: _kinds.field(kind, key, t) for key, t in typ.items()}  # described in _kinds.DOCS
+    from_task.forwards = (factory,)  # its defaults, for the reference
     return from_task
 
 

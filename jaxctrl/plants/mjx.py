@@ -645,9 +645,23 @@ def from_task(*, sim, dt, task_dir, where, **table) -> Plant:
     return _R.call(build, where, "plant", catch=(ValueError,))
 
 
+_MODEL = "the model's value"
+_F = _R.Field
 from_task.schema = {
-    "model": (object, f"a built-in model {sorted(MODELS)} or an MJCF path (relative to the task file)"),
-    "outputs": (object, "list of output names (default ['qpos', 'qvel'])"),
-    "site": (object, "end-effector site name (default 'ee')"),
-    **{k: (float, "physical parameter (module docstring)") for k in PHYSICAL},
+    "model": _F(object, f"a built-in model {sorted(MODELS)} or an MJCF path (relative to the task file)"),
+    "outputs": _F(
+        object,
+        "output layout y, in order: qpos (nq, rad), qvel (nv, rad/s), site_pos (3, m), site_x / site_y / site_z, "
+        "sensors, or a sensor's name; the metrics compare the first outputs with the reference",
+    ),
+    "site": _F(object, "end-effector site name"),
+    "payload_mass": _F(float, "mass of body 'payload' (models that have one)", "kg", _MODEL, ">= 0"),
+    "payload_com": _F(float, "centre of mass of the payload in the payload body frame (3,)", "m", _MODEL),
+    "payload_radius": _F(float, "the payload is a solid sphere of this radius (inertia 2/5 m r^2)", "m", _MODEL, "> 0"),
+    "link_mass": _F(float, "masses of the moving bodies (nlink,); inertias scale with them", "kg", _MODEL, "> 0"),
+    "damping": _F(float, "joint viscous damping (nv,); a scalar applies to every joint", "N m s/rad", _MODEL, ">= 0"),
+    "armature": _F(float, "reflected rotor inertia (nv,)", "kg m^2", _MODEL, ">= 0"),
+    "frictionloss": _F(float, "joint dry friction (nv,), a MuJoCo constraint row", "N m", _MODEL, ">= 0"),
+    "gravity": _F(float, "gravity vector (3,)", "m/s^2", _MODEL),
 }
+from_task.forwards = (mjx_arm,)  # its defaults, for the reference
