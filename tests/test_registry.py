@@ -269,10 +269,9 @@ def test_import_and_schema_do_not_import_mujoco():
 
 
 def test_docs_list_every_builtin_kind():
-    doc = (ROOT / "docs" / "tasks.md").read_text()
-    assert tasks.kinds_markdown() in doc, (
-        "docs/tasks.md is out of date: replace its kinds block with jaxctrl.tasks.kinds_markdown()"
-    )
+    doc = (ROOT / "docs" / "schema.md").read_text()
+    assert tasks.kinds_markdown() in doc, f"docs/schema.md is out of date: regenerate it, {tasks.SCHEMA_COMMAND}"
+    assert "(schema.md)" in (ROOT / "docs" / "tasks.md").read_text()
 
 
 def test_element_context_dt_is_the_sensor_period():

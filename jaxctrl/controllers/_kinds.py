@@ -223,6 +223,7 @@ DOCS = {
         "posture": F(float, "null-space posture q_p (nq,)", "rad", "the initial joint configuration"),
         "orientation": F(str, "'hold': keep the site's initial orientation; 'free': position only"),
         "axes": F(str, "the controlled position axes, letters of 'xyz'"),
+        "force_ff": F(float, "force the site exerts along the axes, J^T F_ff (per axis)", "N"),
         "singular_damping": F(
             float, "lambda of Lambda = (J M^-1 J^T + lambda I)^-1 near singularities", allowed=">= 0"
         ),

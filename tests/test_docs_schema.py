@@ -1,0 +1,148 @@
+"""docs/schema.md is the reference generated from the code's schemas, and it lists every key the
+loader accepts: an unknown key's error names the allowed keys, and they are the reference's."""
+
+import re
+from pathlib import Path
+
+import pytest
+
+from jaxctrl import registry as R
+from jaxctrl import tasks
+from jaxctrl.registry import ConfigError
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = {
+    "plant": {"kind": "first_order"},
+    "controller": {"kind": "p", "kp": 1.0},
+    "reference": {"kind": "step"},
+    "sim": {"dt": 0.01, "horizon": 0.1},
+}
+
+
+def test_schema_md_is_generated_from_the_code():
+    doc = (ROOT / "docs" / "schema.md").read_text()
+    assert doc == tasks.schema_markdown(), (
+        f"docs/schema.md is out of date with the schemas in the code; regenerate it: {tasks.SCHEMA_COMMAND}"
+    )
+
+
+def _keys(title):
+    entry = next(e for e in tasks.reference() if e.get("title") == title)
+    return [r.key for r in entry["rows"]]
+
+
+def _allowed(config, where="t.toml"):
+    """The allowed keys an unknown key's error lists."""
+    with pytest.raises(ConfigError) as info:
+        tasks.build(config, where)
+    msg = str(info.value)
+    m = re.search(r"allowed: (.*)$", msg) or re.search(r"expected one of \((.*)\)$", msg)
+    assert m, msg
+    return [k.strip().strip("'") for k in m.group(1).split(",") if k.strip()]
+
+
+def _with(section, table):
+    return {**BASE, section: table}
+
+
+def test_every_key_the_loader_accepts_is_in_the_reference():
+    # Top-level sections: the error lists SECTIONS; the reference lists them and name, description.
+    assert _allowed({**BASE, "simm": {}}) == list(tasks.SECTIONS)
+    assert set(_keys("Top-level keys")) == set(tasks.SECTIONS)
+    assert _allowed(_with("sim", {**BASE["sim"], "dtt": 1.0})) == _keys("[sim]")
+    assert _allowed(_with("actuator", {"saturationn": 1.0})) == [k for k in _keys("[actuator]") if k != "elements"]
+    assert _allowed(_with("sensor", {"noise_sd": 1.0})) == [k for k in _keys("[sensor]") if k != "elements"]
+    assert _allowed(_with("drift", {"path": "plant.a", "rat": 1.0})) == _keys("[drift] or [[drift]]")
+    # Every registered kind: the registry's error for an unknown field lists the reference's rows.
+    kinds = {(e["section"], e["kind"]): [r.key for r in e["rows"]] for e in tasks.reference() if "kind" in e}
+    for section in ("plant", "controller", "reference", "disturbance"):
+        for name, kind in R.kinds(section).items():
+            if not kind.builtin:
+                continue
+            fields, open_ = kind.fields()
+            assert list(fields) == kinds[(section, name)], (section, name)
+            if open_:
+                continue
+            with pytest.raises(ConfigError, match=r"allowed: (.*)$") as info:
+                kind.build({"no_such_field": 1.0}, {"where": "t.toml"}, where="t.toml")
+            listed = info.value.args[0].rsplit("allowed: ", 1)[1]
+            assert [k for k in listed.split(", ") if k] == kinds[(section, name)], (section, name)
+
+
+def test_sweep_and_tune_keys_are_the_parsers():
+    from jaxctrl.commands import tune as T
+    from jaxctrl.sweeps import _spec as S
+    from jaxctrl.tuning.loss import TERMS
+
+    assert _keys("[sweep]") == list(S.SWEEP_KEYS) and set(tasks.SWEEP_FIELDS) == set(S.SWEEP_KEYS)
+    assert _keys("[[sweep.axes]]") == list(S.AXIS_KEYS) and set(tasks.SWEEP_AXIS_FIELDS) == set(S.AXIS_KEYS)
+    assert _keys("[tune]") == list(T.TUNE_KEYS) and set(tasks.TUNE_FIELDS) == set(T.TUNE_KEYS)
+    assert _keys("[[tune.scenarios]]") == list(T.SCENARIO_KEYS)
+    assert _keys("[tune.loss]") == [*TERMS, "SECTION.FIELD"] and set(tasks.LOSS_TERMS) == {*TERMS, "SECTION.FIELD"}
+    # The stated defaults are the parsers' own.
+    spec = {f.name: f.default for f in T.TuneSpec.__dataclass_fields__.values()}
+    for key in (
+        "steps",
+        "optimizer",
+        "learning_rate",
+        "starts",
+        "init",
+        "seed",
+        "reduce",
+        "alpha",
+        "temperature",
+        "penalty",
+        "smooth_width",
+        "clip",
+        "normalize",
+        "mode",
+        "x64",
+    ):
+        assert tasks.TUNE_FIELDS[key].default == tasks._literal(spec[key]), key
+    sweep = {f.name: f.default for f in S.SweepSpec.__dataclass_fields__.values()}
+    for key in ("method", "seed", "metric"):
+        assert tasks.SWEEP_FIELDS[key].default == tasks._literal(sweep[key]), key
+
+
+def test_every_builtin_field_is_described():
+    missing = [
+        f"{e['section']} {e['kind']}: {r.key}"
+        for e in tasks.reference()
+        if "kind" in e
+        for r in e["rows"]
+        if not r.meaning
+    ]
+    missing += [f"{e['title']}: {r.key}" for e in tasks.reference() if "title" in e for r in e["rows"] if not r.meaning]
+    assert not missing, (
+        "fields without a description (give their registration a jaxctrl.registry.Field(type, doc, unit, ...)): "
+        + "; ".join(missing)
+    )
+
+
+def test_defaults_come_from_the_signatures():
+    rows = {r.key: r for r in next(e for e in tasks.reference() if e.get("kind") == "mass_spring_damper")["rows"]}
+    assert (rows["m"].default, rows["m"].unit, rows["m"].allowed) == ("1.0", "kg", "> 0")
+    rows = {r.key: r for r in next(e for e in tasks.reference() if e.get("kind") == "pid")["rows"]}
+    assert rows["kp"].default == "0.0" and rows["u_max"].default.endswith("inf")  # pid()'s, through forwards
+    assert rows["anti_windup"].allowed == '"none" | "clamp" | "back_calculation"'
+    rows = {r.key: r for r in next(e for e in tasks.reference() if e.get("kind") == "joint_pid")["rows"]}
+    assert rows["kp"].default == "100.0" and rows["anti_windup"].default == '"clamp"'
+    rows = {r.key: r for r in next(e for e in tasks.reference() if e.get("kind") == "quintic")["rows"]}
+    assert rows["waypoints"].default == "required"
+
+
+def test_a_registered_kind_joins_the_reference():
+    def law(gain=2.0, mode="a"):
+        """A user's law."""
+        from jaxctrl.controllers import p
+
+        return p(kp=gain)
+
+    R.register_controller("law_for_schema_test", law, {"gain": R.Field(float, "its gain", "1/s", allowed="> 0")})
+    try:
+        md = tasks.schema_markdown(builtin_only=False)
+        assert "### controller `law_for_schema_test`" in md
+        assert "| `gain` | number or list | 1/s | 2.0 | > 0 | its gain |" in md
+        assert "law_for_schema_test" not in tasks.schema_markdown()
+    finally:
+        R.unregister("controller", "law_for_schema_test")
