@@ -30,11 +30,20 @@ def parse(doc: str, argv=None) -> argparse.Namespace:
 
 
 def save(fig, out: Path, name: str) -> Path:
-    """Lay ``fig`` out, write it to ``out / name.png`` at the gallery's resolution, close it."""
+    """Lay ``fig`` out, write it to ``out / name.png`` at the gallery's resolution, close it.
+
+    The PNG is stored with a palette of 128 colours (a third of the size of full colour for
+    these line plots, and no visible change), so the committed figures stay small.
+    """
+    from PIL import Image
+
     path = Path(out) / f"{name}.png"
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
+    with Image.open(path) as im:
+        rgb = im.convert("RGB")
+    rgb.quantize(colors=128, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
     return path
 
 

@@ -39,8 +39,8 @@ CASES = (
 def main(argv=None):
     args = parse(__doc__, argv)
     steps = 300 if args.quick else 2000
-    density = 0.35 if args.quick else 0.9  # streamlines: matplotlib's drawing is most of the time
-    fig, axes = plt.subplots(2, 3, figsize=(13.0, 8.4))
+    density = 0.35 if args.quick else 0.7  # streamlines: matplotlib's drawing is most of the time
+    fig, axes = plt.subplots(2, 3, figsize=(11.5, 7.8))
     rows = []
     for ax, (name, B, starts) in zip(axes.ravel(), CASES, strict=False):
         Bj = jnp.asarray(B)
@@ -72,7 +72,7 @@ def main(argv=None):
         horizon=12.0,
         steps=steps,
         labels=("theta (rad)", "omega (rad/s)"),
-        title="damped pendulum, m = l = 1, b = 0.5\nbottom: stable spiral; top (theta = +-pi): saddle",
+        title="damped pendulum (m = l = 1, b = 0.5)\nbottom: stable spiral; top (+-pi): saddle",
         density=density,
     )
     for a in axes.ravel()[:-1]:
