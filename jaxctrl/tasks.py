@@ -299,7 +299,7 @@ SWEEP_FIELDS = {
         int,
         "samples per rollout the time-domain metrics read (decimated record)",
         "",
-        "sim.metric_samples, at most 128",
+        "sim.metric_samples, else 128",
         ">= 1",
     ),
     "unroll": F(int, "lax.scan unroll", "", "16 on accelerators, 1 on CPUs and for MJX", ">= 1"),

@@ -146,3 +146,40 @@ def test_a_registered_kind_joins_the_reference():
         assert "law_for_schema_test" not in tasks.schema_markdown()
     finally:
         R.unregister("controller", "law_for_schema_test")
+
+
+@pytest.mark.slow  # one rollout with its exact metric record: a compile of several seconds on a CPU
+def test_conventions_time_and_metric_formulas():
+    """docs/conventions.md, "Time" and "Metrics": the first update sees y(0) at t = 0, the command
+    is held over the controller period, and the metrics are the stated sums and windows."""
+    import numpy as np
+
+    cfg = {
+        "plant": {"kind": "mass_spring_damper", "m": 1.0, "b": 0.6, "k": 1.0},
+        "controller": {"kind": "pi", "kp": 2.0, "ki": 0.5},
+        "reference": {"kind": "step", "value": 1.0},
+        "sim": {"dt": 0.01, "horizon": 6.0, "control_period": 0.05, "x0": [0.25, 0.0]},
+    }
+    res = tasks.build(cfg).run(record="both")
+    tr, m = res.trajectory, {k: np.asarray(v) for k, v in res.metrics.items()}
+    t, y, r, u, uc = (np.asarray(a, float) for a in (tr.t, tr.y[:, 0], tr.r[:, 0], tr.u[:, 0], tr.u_cmd[:, 0]))
+    dt, n = 0.01, len(t)
+    np.testing.assert_allclose(t, np.arange(n) * dt, rtol=1e-6)
+    assert uc[0] == pytest.approx(2.0 * (1.0 - 0.25)) and np.all(uc[:5] == uc[0]) and uc[5] != uc[4]
+    e = r - y
+    close = {"rtol": 1e-4, "atol": 1e-6}  # float32 sums in another order
+    np.testing.assert_allclose(m["iae"], np.sum(np.abs(e)) * dt, **close)
+    np.testing.assert_allclose(m["ise"], np.sum(e**2) * dt, **close)
+    np.testing.assert_allclose(m["itae"], np.sum(t * np.abs(e)) * dt, **close)
+    np.testing.assert_allclose(m["effort"], np.sum(u**2) * dt, **close)
+    nf = max(1, round(0.05 * n))
+    yf, d = y[n - nf :].mean(), y[n - nf :].mean() - y[0]
+    np.testing.assert_allclose(m["steady_state"][0], yf, **close)
+    np.testing.assert_allclose(m["steady_state_error"][0], e[n - nf :].mean(), rtol=1e-3, atol=1e-6)
+    np.testing.assert_allclose(m["overshoot"][0], 100 * max((y - y[0]).max() - abs(d), 0) / abs(d), rtol=1e-4)
+    t10, t90 = t[np.argmax(y - y[0] >= 0.1 * d)], t[np.argmax(y - y[0] >= 0.9 * d)]
+    np.testing.assert_allclose(m["rise_time"][0], t90 - t10, atol=1e-6)
+    last = np.nonzero(np.abs(y - yf) >= 0.02 * abs(d))[0].max()
+    np.testing.assert_allclose(m["settling_time"][0], t[last + 1] if last < n - 1 else np.inf, atol=1e-6)
+    np.testing.assert_allclose(m["max_abs_error"][0], np.abs(e).max(), **close)
+    assert int(m["switches"]) == int(np.sum(np.sign(u[1:]) != np.sign(u[:-1])))
