@@ -49,6 +49,7 @@ from jaxctrl.loop import (
 )
 from jaxctrl.loop import Drift as _Drift
 from jaxctrl.loop import Schedule as _Schedule
+from jaxctrl.metrics import CLASSES, METRIC_NAMES
 from jaxctrl.plants._integrators import INTEGRATORS
 from jaxctrl.registry import ConfigError, did_you_mean
 
@@ -71,6 +72,7 @@ SECTIONS = (
     "sensor",
     "drift",
     "schedule",
+    "expect",
 )
 F = R.Field
 # The fields of the task's own sections: type, meaning, unit, default and allowed values, as the
@@ -190,6 +192,31 @@ SCHEDULE_FIELDS = {
     "bumpless": F(bool, "a PID's integral absorbs the gain changes, so u does not jump (static)", "", "true"),
     "<controller field>": F(float, "the scheduled controller field: one value per knot", "the field's", "required"),
 }
+# [expect]: the task's claims about its own result, checkable (documentation only: the simulation
+# ignores the table; tests/test_task_claims.py runs the task and holds it to them, docs/tasks.md).
+EXPECT_FIELDS = {
+    **{
+        m: "a metric of `jaxctrl simulate` (per channel: a list)"
+        for m in METRIC_NAMES
+        if m not in ("stable", "classification")
+    },
+    "peak_control": "largest |u| of the controller output over the horizon (a derivative kick shows here)",
+    "control_final": "mean of the controller output over the last 5 % of the horizon (the effort at rest)",
+    "control_std_final": "standard deviation of the controller output over the last 5 % of the horizon",
+    "output": "the output y at time `at` (s)",
+    "stable": "true or false",
+    "classification": f"one of {CLASSES} (per channel: a list)",
+}
+EXPECT_ENTRY_FIELDS = {
+    "value": "the claimed number (per channel: a list)",
+    "tol": "absolute tolerance of value (>= 0)",
+    "rtol": "relative tolerance of value (>= 0)",
+    "min": "lower bound (instead of value)",
+    "max": "upper bound (instead of value)",
+    "of": "another task (a built-in name): the claim is that task's metric divided by this one's",
+    "at": "time, s (output only)",
+    "text": "the words of the description or a comment that state the claim",
+}
 BOOL_FIELDS = {"discrete", "reset_on_step", "pwm_averaged", "smooth_forward", "bumpless"}
 INT_FIELDS = {"seed", "motor_speed_offset"}
 # Fields that shape the structure (buffers, modes): settable in the file, not sweepable.
@@ -250,6 +277,7 @@ def schema() -> dict:
         "element": _kind_fields("element"),
         "drift": dict(DRIFT_FIELDS),
         "schedule": dict(SCHEDULE_FIELDS),
+        "expect": dict(EXPECT_FIELDS),
     }
 
 
@@ -717,7 +745,7 @@ def _relabel(exc: ConfigError, where, label) -> ConfigError:
 # Fields where an infinity means "no limit" (``u_max = inf``, ``Ti = inf``); NaN is never valid.
 INF_OK = {"u_min", "u_max", "Ti", "vmax", "saturation", "blowup", "rate_limit"}
 # Sections validated by their own commands; only NaN is refused here.
-_OWN_CHECKS = {"sweep", "tune"}
+_OWN_CHECKS = {"sweep", "tune", "expect"}
 
 
 def _largest() -> float:
@@ -1139,6 +1167,66 @@ def _schedule_table(where, tab):
     return _Schedule(times, values, interp), bumpless
 
 
+def _expect_table(where, tab):
+    """Check an ``[expect]`` table (:data:`EXPECT_FIELDS`); the simulation does not read it."""
+    if not isinstance(tab, dict):
+        _err(where, "expect", "expected a table [expect] of claims, e.g. overshoot = {value = 0.0, tol = 0.01}")
+    for key, spec in tab.items():
+        label = f"expect.{key}"
+        if key not in EXPECT_FIELDS:
+            _err(where, label, f"unknown claim{did_you_mean(key, EXPECT_FIELDS)}; allowed: {', '.join(EXPECT_FIELDS)}")
+        if key == "stable":
+            if not isinstance(spec, bool):
+                _err(where, label, f"expected true or false, got {spec!r}")
+            continue
+        if key == "classification":
+            items = spec if isinstance(spec, list) and spec else [spec]
+            for c in items:
+                if c not in CLASSES:
+                    _err(where, label, f"expected one of {CLASSES} (or a list, one per channel), got {spec!r}")
+            continue
+        entries = spec if isinstance(spec, list) and spec else [spec]
+        for i, entry in enumerate(entries):
+            sub = label if not isinstance(spec, list) else f"{label}[{i}]"
+            if not isinstance(entry, dict):
+                want = "a table {value = ..., tol = ...} or {min = ..., max = ...}"
+                _err(where, sub, f"expected {want}, got {entry!r}")
+            for k, v in entry.items():
+                if k not in EXPECT_ENTRY_FIELDS:
+                    hint = did_you_mean(k, EXPECT_ENTRY_FIELDS)
+                    _err(where, f"{sub}.{k}", f"unknown field{hint}; allowed: {', '.join(EXPECT_ENTRY_FIELDS)}")
+                if k in ("text", "of"):
+                    if not isinstance(v, str) or not v.strip():
+                        _err(where, f"{sub}.{k}", f"expected a non-empty string, got {v!r}")
+                elif k == "at":
+                    if key != "output":
+                        _err(where, f"{sub}.at", "only an output claim has a time (expect.output = {at = ..., ...})")
+                    if not _is_number(v) or not math.isfinite(v) or v < 0:
+                        _err(where, f"{sub}.at", f"expected a time >= 0 (s), got {v!r}")
+                else:
+                    _check_numeric(where, f"{sub}.{k}", v)
+                    if k in ("tol", "rtol"):
+                        _bound(where, f"{sub}.{k}", v)
+            has_value, has_bound = "value" in entry, "min" in entry or "max" in entry
+            if has_value == has_bound:
+                _err(where, sub, "give value (with tol or rtol) or bounds min / max, not both")
+            if has_value and "tol" not in entry and "rtol" not in entry:
+                _err(where, sub, "value needs a tolerance: tol (absolute) or rtol (relative)")
+            if has_bound and ("tol" in entry or "rtol" in entry):
+                _err(where, sub, "tol / rtol go with value, not with min / max")
+            if "min" in entry and "max" in entry:
+                lo, hi = np.asarray(entry["min"], float), np.asarray(entry["max"], float)
+                if (lo.ndim and hi.ndim and lo.shape != hi.shape) or np.any(lo > hi):
+                    _err(where, sub, f"expected min <= max, got min = {entry['min']!r}, max = {entry['max']!r}")
+            if "of" in entry and entry["of"] not in {q.stem for q in tasks_dir().glob("*.toml")}:
+                hint = did_you_mean(entry["of"], sorted(q.stem for q in tasks_dir().glob("*.toml")))
+                _err(where, f"{sub}.of", f"no built-in task {entry['of']!r}{hint}")
+            if key == "output" and "at" not in entry:
+                _err(where, f"{sub}.at", "missing; an output claim names its time, s")
+            if "of" in entry and key == "output":
+                _err(where, f"{sub}.of", "a ratio claim compares a metric of two tasks, not an output sample")
+
+
 def _dead_time(plant, act_tab, sens_tab):
     """Total dead time of the loop from the task: plant delay + actuator delay + sensor delay."""
     total = float(np.asarray(plant.params.get("delay", 0.0)))
@@ -1157,6 +1245,8 @@ def build(config: dict, where: str = "task", path: Path | None = None) -> Task:
     for key in ("plant", "controller", "reference", "sim"):
         if key not in config:
             _err(where, f"[{key}]", "missing section")
+    if "expect" in config:
+        _expect_table(where, config["expect"])
     sim = config["sim"]
     if not isinstance(sim, dict):
         _err(where, "sim", "expected a table [sim]")
