@@ -587,15 +587,20 @@ def _run_metric_blocks(loop: Loop, carry: Carry, checkpoint: bool):
     return carry, ys, rs
 
 
-def _metrics(loop: Loop, ms: M.MetricState, ys, rs, names) -> dict:
+def _metrics(loop: Loop, ms: M.MetricState, ys, rs, names, cstate=None) -> dict:
     """The metrics dict from the final accumulators ``ms`` and the samples ``ys``, ``rs``
-    (``(n, nr)``), restricted to ``names`` (all if ``None``)."""
+    (``(n, nr)``), restricted to ``names`` (all if ``None``). A controller whose update has a
+    ``state_metrics`` attribute (``cstate -> dict``, a hybrid sequence's switch record) adds
+    the metrics it reads from its final state ``cstate``."""
     # A barrier per leaf: XLA must not fuse the loop's last steps into every metric that
     # reads them (it duplicates the producer, an unrolled tail of RK4 steps, into each
     # consumer); one per leaf, so the accumulators of metrics not returned stay dead code.
     ms, ys = jax.tree.map(jax.lax.optimization_barrier, (ms, ys))
     pr = loop.params["reference"]
     mets = M.finalize(loop.cfg, ms, ys, rs, _final_reference(loop.reference, pr, loop.cfg, loop.dt))
+    state_metrics = getattr(loop.system.controller.update, "state_metrics", None)
+    if state_metrics is not None:
+        mets = {**mets, **state_metrics(cstate)}
     if names is not None:
         unknown = set(names) - set(mets)
         if unknown:
@@ -707,7 +712,7 @@ def rollout(
     else:
         carry, ys, rs = _run_metric_blocks(loop, carry, checkpoint)
         traj = None
-    mets = _metrics(loop, carry.metrics, ys, rs, metrics) if record != "trajectory" else None
+    mets = _metrics(loop, carry.metrics, ys, rs, metrics, carry.controller) if record != "trajectory" else None
     return Result(mets, traj)
 
 

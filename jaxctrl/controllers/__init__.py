@@ -7,6 +7,7 @@ task uses them.
 
 from jaxctrl import registry as _registry
 from jaxctrl.controllers import _kinds
+from jaxctrl.controllers import hybrid as _hybrid  # noqa: F401 (registers the controller kind "sequence")
 from jaxctrl.controllers import mpc as _mpc  # noqa: F401 (registers the controller kind "mpc")
 from jaxctrl.controllers.compensation import predictor, smith
 from jaxctrl.controllers.learned import mlp

@@ -7,6 +7,7 @@ Importing this package registers every built-in plant kind (:mod:`jaxctrl.regist
 import inspect
 
 from jaxctrl import registry as _registry
+from jaxctrl.plants import room as _room  # noqa: F401 (registers the plant kind "unicycle_box")
 from jaxctrl.plants.analytic import (
     cart_slope,
     double_integrator,
