@@ -48,7 +48,7 @@ def main(argv=None):
     ax1.axhline(r, color="k", ls="--", lw=1, label=f"set speed {r:g} m/s")
     ax1.axhline(v_p, color="tab:red", ls=":", lw=1.2, label=f"P equilibrium (closed form) {v_p:.2f} m/s")
     ax1.set_ylabel("speed (m/s)")
-    ax1.set_title("Cruise control up a 0.05 rad hill: P keeps an offset, PI removes it")
+    ax1.set_title("Cruise control up a 0.05 rad (5 %) hill: P keeps an offset, PI removes it")
     ax1.legend(fontsize=8, loc="lower right")
     ax1.grid(alpha=0.3)
     need = hill + g["drag"] * r

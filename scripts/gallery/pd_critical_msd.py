@@ -47,13 +47,14 @@ def main(argv=None):
         x, u = np.asarray(tr.y[:, 0]), np.asarray(tr.u[:, 0])
         over = 100 * max(x.max() - xf, 0.0) / xf
         stats[on] = (over, u[0], u.max())
-        ax1.plot(t * 1e3, x, color=color, lw=1.8, label=f"D on the {on}: overshoot {over:.1f} %")
+        ax1.plot(t * 1e3, x, color=color, lw=1.8, label=f"D on the {on}: overshoot {over:.1f} % of the final value")
         ax2.plot(t * 1e3, u, color=color, lw=1.3, label=f"D on the {on}: u(0) = {u[0]:.3g} N")
     ax1.plot(t * 1e3, closed, "k:", lw=1.4, label="closed form, critically damped")
     ax1.axhline(xf, color="0.4", ls="--", lw=0.9, label=f"final value kp / (k + kp) = {xf:g}")
     ax1.axhline(1.0, color="0.6", ls="-.", lw=0.9, label="reference r = 1")
     ax1.set_ylabel("position x (m)")
-    ax1.set_title(f"PD on m = 1, k = 1e4, b = 10: kp = {KP:.3g}, kd = {KD:g} (w_n = {W_N:g} rad/s, zeta = {ZETA:g})")
+    design = f"kp = {KP:g}, kd = {KD:g} (w_n = {W_N:g} rad/s, zeta = {ZETA:g})"
+    ax1.set_title(f"PD on m = 1, k = 1e4, b = 10: {design}", fontsize=10)
     ax1.legend(fontsize=8, loc="lower right")
     ax1.grid(alpha=0.3)
     # The kick is one control period of kd r / h: clip the axis to the rest of the signals.
