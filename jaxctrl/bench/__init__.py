@@ -8,7 +8,9 @@ Nothing in the library imports this package; ``jaxctrl bench``, ``scripts/bench_
   bare inline ``lax.scan`` of the same PID + mass-spring-damper loop (point-steps/s);
 - :mod:`~jaxctrl.bench.gradient`: the tuning loss against its forward- and reverse-mode
   gradients, a timed tuning run, the MJX Panda's gradient;
-- :mod:`~jaxctrl.bench.arm`: the ``mjx_arm`` loop against a bare ``lax.scan(mjx.step)``.
+- :mod:`~jaxctrl.bench.arm`: the ``mjx_arm`` loop against a bare ``lax.scan(mjx.step)``;
+- :mod:`~jaxctrl.bench.mpc`: MPC closed-loop steps/s per solver against python-control's
+  ``optimal`` module (``--mpc``).
 
 :func:`run` is what ``jaxctrl bench`` measures, :func:`table` what it prints.
 """
@@ -33,6 +35,8 @@ def run(
     tuning_iterations=200,
     arm=False,
     arm_batch=1024,
+    mpc=False,
+    mpc_batch=4096,
 ) -> dict:
     """The rows of ``jaxctrl bench`` as one JSON-able dict.
 
@@ -42,6 +46,7 @@ def run(
       gradient_batch: gain sets of the gradient rows (:func:`jaxctrl.bench.gradient.gradient`).
       tuning_starts, tuning_iterations: a timed tuning run of that many starts (none if 0).
       arm, arm_batch: the MJX Panda's gradient rows, at ``arm_batch`` gain sets.
+      mpc, mpc_batch: the MPC rows (:func:`jaxctrl.bench.mpc.run`), ``mpc_batch`` loops.
 
     Returns:
       The sweep result's keys (``config``, ``device``, ``versions``, ``results``, ``ise_check``)
@@ -67,6 +72,10 @@ def run(
         res["tuning_run"] = gradient.tuning_run(starts=tuning_starts, iterations=tuning_iterations, steps=steps)
     if arm:
         res["arm_gradient"] = gradient.arm_gradient(batch=arm_batch)
+    if mpc:
+        from jaxctrl.bench import mpc as mpc_bench
+
+        res["mpc"] = mpc_bench.run(batch=mpc_batch, repeat=repeat)
     res["summary"] = {"grad_over_forward": res["gradient"]["grad_over_forward"]}
     if "results" in res:
         by = {r["name"]: r["ratio_to_bare"] for r in res["results"]}
@@ -84,6 +93,10 @@ def table(res: dict) -> str:
     from jaxctrl.bench import sweep as sweep_bench
 
     parts = [sweep_bench.table(res)] if "results" in res else []
+    if "mpc" in res:
+        from jaxctrl.bench import mpc as mpc_bench
+
+        parts.append(mpc_bench.table(res["mpc"]))
     return "\n".join(parts + [gradient.table(res)])
 
 

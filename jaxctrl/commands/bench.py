@@ -28,6 +28,8 @@ def cmd_bench(args) -> int:
         tuning_iterations=args.tuning_iterations,
         arm=args.arm,
         arm_batch=args.arm_batch,
+        mpc=args.mpc,
+        mpc_batch=args.mpc_batch or (64 if args.quick else 4096),
     )
     if args.json:
         from jaxctrl.cli import emit_json
@@ -58,6 +60,8 @@ def add_arguments(p):
     p.add_argument("--tuning-iterations", type=int, default=200, metavar="N", help="iterations of that run")
     p.add_argument("--arm", action="store_true", help="also the MJX Panda's gradient (tune_arm7_payload)")
     p.add_argument("--arm-batch", type=int, default=1024, help="gain sets of the arm gradient rows")
+    p.add_argument("--mpc", action="store_true", help="also MPC closed-loop steps/s vs python-control (docs/mpc.md)")
+    p.add_argument("--mpc-batch", type=int, help="MPC loops in one vmap (default 4096, 64 with --quick)")
 
 
 def register(sub):

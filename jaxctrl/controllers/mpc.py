@@ -118,7 +118,7 @@ def dare(A, B, Q, R, iterations: int = RICCATI_ITERATIONS):
 def project(U, u_prev, lo, hi, dmax, rate: bool):
     """``U`` ``(N, nu)`` made feasible: clipped to ``[lo, hi]`` and, if ``rate``, each input to
     ``u_{k-1} -+ dmax`` (``dmax = rate_limit h``), in order from ``u_prev``."""
-    U = jnp.clip(U, lo, hi)
+    U = jnp.clip(U, lo[None, :], hi[None, :])
     if not rate:
         return U
 
@@ -201,8 +201,7 @@ def _error2(y, r, error: str):
 
 def _objective(m: _Model, p, z0, refs, n, nr: int, terminal, error: str):
     """``J(U)`` for the plan ``U`` ``(N, nu)`` from ``z0``; ``n``: the active horizon."""
-    q = p["q"]
-    rw = p["r"]
+    q = jnp.broadcast_to(p["q"], (nr,))[None, :]
 
     def J(U):
         N = U.shape[0]
@@ -214,6 +213,7 @@ def _objective(m: _Model, p, z0, refs, n, nr: int, terminal, error: str):
         _, zs = jax.lax.scan(step, z0, U)
         Z = jnp.concatenate([z0[None], zs[:-1]], axis=0)
         Y = jax.vmap(m.g)(Z)[:, :nr]
+        rw = jnp.broadcast_to(p["r"], U.shape[-1:])[None, :]
         stage = jnp.sum(q * _error2(Y, refs[:N], error), axis=1) + jnp.sum(rw * U**2, axis=1)
         live = jnp.arange(N) < n
         zn = jax.lax.dynamic_index_in_dim(zs, n - 1, keepdims=False)
@@ -265,7 +265,8 @@ def _solve_mppi(J, U0, proj, p, key, iterations: int, samples: int):
     def rnd(c, _):
         U, key = c
         key, sub = jax.random.split(key)
-        eps = jax.random.normal(sub, (samples,) + U.shape, U.dtype) * p["noise_std"]
+        std = jnp.broadcast_to(p["noise_std"], U.shape[-1:]).astype(U.dtype)
+        eps = jax.random.normal(sub, (samples,) + U.shape, U.dtype) * std[None, None, :]
         Us = jax.vmap(proj)(U[None] + eps.at[0].set(0.0))
         Js = _finite_costs(jax.vmap(J)(Us))
         w = jax.nn.softmax(-(Js - jnp.min(Js)) / p["temperature"])
@@ -550,12 +551,34 @@ SCHEMA = {
 }
 
 
+# Fields that only one solver or the EKF reads: a task file naming them otherwise is refused.
+SOLVER_FIELDS = {
+    "learning_rate": ("gradient",),
+    "optimizer": ("gradient",),
+    "samples": ("mppi", "cem"),
+    "noise_std": ("mppi", "cem"),
+    "seed": ("mppi", "cem"),
+    "temperature": ("mppi",),
+    "elite_fraction": ("cem",),
+}
+EKF_FIELDS = ("process_noise", "measurement_noise", "state_std")
+
+
 def mpc_task(*, plant, dt, control_period, where="task", task_dir=None, model=None, substeps=None, **kw):
     """``kind = "mpc"``: the model is ``[controller.model]`` (a plant table) or the true plant.
 
     A model table's plant starts from the task's initial state where the layouts agree;
     ``substeps`` defaults to the physics steps per controller period.
     """
+    solver, estimator = kw.get("solver", "gradient"), kw.get("estimator", "ekf")
+    for key in kw:
+        if key in SOLVER_FIELDS and solver in SOLVERS and solver not in SOLVER_FIELDS[key]:
+            owners = " or ".join(repr(x) for x in SOLVER_FIELDS[key])
+            msg = f"is a parameter of solver {owners}; this controller's solver is {solver!r}"
+            raise _R.ConfigError(_R._msg(where, f"controller.{key}", msg))
+        if key in EKF_FIELDS and estimator != "ekf":
+            msg = f"is a parameter of estimator 'ekf'; this controller's estimator is {estimator!r}"
+            raise _R.ConfigError(_R._msg(where, f"controller.{key}", msg))
     if substeps is None:
         substeps = max(1, round(float(control_period) / float(dt)))
     if model is None:
@@ -573,7 +596,10 @@ def mpc_task(*, plant, dt, control_period, where="task", task_dir=None, model=No
         h = float(control_period)
         n_sub = substeps if isinstance(substeps, int) and not isinstance(substeps, bool) and substeps > 0 else 1
         ctx = {"dt": h / n_sub, "control_period": h, "where": where, "task_dir": task_dir}
-        mplant = _R.lookup("plant", kind).build(model, ctx, where=where, label="controller.model")
+        try:
+            mplant = _R.lookup("plant", kind).build(model, ctx, where=where, label="controller.model")
+        except _R.ConfigError as exc:  # already in the task's words: not a field of the controller
+            raise _R.ConfigError(str(exc)) from None
         if not isinstance(mplant, Plant):
             msg = f"{kind!r} returned a {type(mplant).__name__}, expected a jaxctrl Plant"
             raise _R.ConfigError(_R._msg(where, "controller.model.kind", msg))
