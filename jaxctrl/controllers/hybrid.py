@@ -419,4 +419,8 @@ def sequence_task(
         raise _R.ConfigError(f"{where}: {key}{msg.removeprefix('sequence: ')}") from None
 
 
-_R.register_controller("sequence", sequence_task, {"laws": object})
+_LAWS_DOC = (
+    "[[controller.laws]]: each a controller kind's table (kind and its fields) plus name, trigger, until and inputs; "
+    "switched by trigger / until conditions on named outputs"
+)
+_R.register_controller("sequence", sequence_task, {"laws": _R.Field(object, _LAWS_DOC, "", "required")})
