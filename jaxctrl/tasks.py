@@ -1205,8 +1205,6 @@ def _expect_table(where, tab):
                         _err(where, f"{sub}.at", f"expected a time >= 0 (s), got {v!r}")
                 else:
                     _check_numeric(where, f"{sub}.{k}", v)
-                    if k in ("tol", "rtol"):
-                        _bound(where, f"{sub}.{k}", v)
             has_value, has_bound = "value" in entry, "min" in entry or "max" in entry
             if has_value == has_bound:
                 _err(where, sub, "give value (with tol or rtol) or bounds min / max, not both")
@@ -1214,10 +1212,16 @@ def _expect_table(where, tab):
                 _err(where, sub, "value needs a tolerance: tol (absolute) or rtol (relative)")
             if has_bound and ("tol" in entry or "rtol" in entry):
                 _err(where, sub, "tol / rtol go with value, not with min / max")
-            if "min" in entry and "max" in entry:
-                lo, hi = np.asarray(entry["min"], float), np.asarray(entry["max"], float)
-                if (lo.ndim and hi.ndim and lo.shape != hi.shape) or np.any(lo > hi):
-                    _err(where, sub, f"expected min <= max, got min = {entry['min']!r}, max = {entry['max']!r}")
+            nums = {k: v for k, v in entry.items() if k in ("value", "tol", "rtol", "min", "max")}
+            try:
+                np.broadcast(*(np.asarray(v, float) for v in nums.values()))
+            except ValueError:
+                _err(where, sub, f"expected numbers or lists of one length (one per channel), got {nums!r}")
+            if "min" in entry and "max" in entry and np.any(np.asarray(entry["min"], float) > entry["max"]):
+                _err(where, sub, f"expected min <= max, got min = {entry['min']!r}, max = {entry['max']!r}")
+            for k in ("tol", "rtol"):
+                if k in entry:
+                    _bound(where, f"{sub}.{k}", entry[k])
             if "of" in entry and entry["of"] not in {q.stem for q in tasks_dir().glob("*.toml")}:
                 hint = did_you_mean(entry["of"], sorted(q.stem for q in tasks_dir().glob("*.toml")))
                 _err(where, f"{sub}.of", f"no built-in task {entry['of']!r}{hint}")
