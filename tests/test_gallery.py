@@ -1,8 +1,8 @@
 """The gallery (scripts/gallery/, docs/gallery.md): every script's --quick run writes the PNGs it
 returns, and the page links only figures and scripts that exist.
 
-Each script runs in this process, as ``make_all.py`` runs it; the full-mode figures (what
-docs/img/gallery/ holds) are regenerated under ``-m slow``.
+Each script runs in this process, as ``make_all.py`` runs it; the full runs (what
+docs/img/gallery/ holds) run under ``-m slow``.
 """
 
 import importlib.util
@@ -90,12 +90,13 @@ def test_page_links_existing_figures_and_scripts():
 
 
 @pytest.mark.slow
-def test_make_all_full(tmp_path, monkeypatch):
-    make_all = _load(GALLERY / "make_all.py", monkeypatch)
-    written = make_all.main(["--out", str(tmp_path)])
-    for script in _scripts():
-        mine = [p for p in written if p.stem == script.stem or p.stem.startswith(script.stem + "_")]
-        assert mine, f"{script.name} wrote no PNG named after it"
-    for png in written:
-        _check_png(png, png.stem, tmp_path)
-        assert png.stat().st_size < MAX_KB * 1024, f"{png.name}: {png.stat().st_size // 1024} KB in full mode"
+@pytest.mark.parametrize("path", _scripts(), ids=lambda p: p.stem)
+def test_script_full(path, tmp_path, monkeypatch):
+    """The full run, as make_all.py makes the committed figure: its PNGs and their size."""
+    module = _load(path, monkeypatch)
+    pngs = module.main(["--out", str(tmp_path)])
+    assert pngs, f"{path.name}: wrote no PNG"
+    for png in pngs:
+        _check_png(png, path.stem, tmp_path)
+        size = Path(png).stat().st_size
+        assert size < MAX_KB * 1024, f"{Path(png).name}: {size // 1024} KB in full mode"

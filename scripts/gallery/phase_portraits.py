@@ -39,7 +39,7 @@ CASES = (
 def main(argv=None):
     args = parse(__doc__, argv)
     steps = 300 if args.quick else 2000
-    density = 0.35 if args.quick else 0.7  # streamlines: matplotlib's drawing is most of the time
+    density = 0.35 if args.quick else 0.6  # streamlines: matplotlib's drawing is most of the time
     fig, axes = plt.subplots(2, 3, figsize=(11.5, 7.8))
     rows = []
     for ax, (name, B, starts) in zip(axes.ravel(), CASES, strict=False):
