@@ -69,6 +69,48 @@ def test_every_key_the_loader_accepts_is_in_the_reference():
             assert [k for k in listed.split(", ") if k] == kinds[(section, name)], (section, name)
 
 
+def test_sweep_tune_and_expect_errors_list_the_reference_keys():
+    from jaxctrl.commands import tune as T
+    from jaxctrl.sweeps import _spec as S
+
+    task = tasks.build(dict(BASE), "t.toml")
+
+    def listed(parse, table):
+        with pytest.raises(ConfigError, match=r"allowed: ") as info:
+            parse(task, table)
+        return info.value.args[0].rsplit("allowed: ", 1)[1].split(", ")
+
+    axis = {"path": "controller.kp", "lin": [1.0, 2.0], "n": 2}
+    assert listed(S.parse, {"axes": [axis], "bogus": 1}) == _keys("[sweep]")
+    assert listed(S.parse, {"axes": [{**axis, "bogus": 1}]}) == _keys("[[sweep.axes]]")
+    assert listed(T.parse, {"params": ["controller.kp"], "bogus": 1}) == _keys("[tune]")
+    scenario = {"path": "plant.a", "values": [-1.0], "bogus": 1}
+    assert listed(T.parse, {"params": ["controller.kp"], "scenarios": [scenario]}) == _keys("[[tune.scenarios]]")
+    if "expect" in tasks.SECTIONS:  # the [expect] claims: the claim keys and each entry's fields
+        assert _allowed(_with("expect", {"no_such_claim": True})) == _keys("[expect]")
+        assert _allowed(_with("expect", {"overshoot": {"valu": 1.0}})) == _keys("[expect] entries")
+
+
+def test_the_schema_command_prints_the_reference(capsys):
+    import json
+
+    from jaxctrl import cli
+
+    assert cli.main(["schema"]) == 0
+    assert capsys.readouterr().out == tasks.schema_markdown()
+    assert cli.main(["schema", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)["reference"]
+    sim = next(e for e in data if e.get("title") == "[sim]")
+    assert sim["rows"][0] == {
+        "key": "dt",
+        "type": "number",
+        "unit": "s",
+        "default": "required",
+        "allowed": "> 0",
+        "meaning": tasks.SIM_FIELDS["dt"].doc,
+    }
+
+
 def test_sweep_and_tune_keys_are_the_parsers():
     from jaxctrl.commands import tune as T
     from jaxctrl.sweeps import _spec as S
