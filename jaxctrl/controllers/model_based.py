@@ -9,7 +9,7 @@ output is clipped to ``[u_min, u_max]``, by default the model's motor torque lim
     pd_gravity          tau = kp e + kd de + g~(q)
     computed_torque     tau = M~(q) (qdd_d + kp e + ki int(e) + kd de) + h~(q, qd)
     feedforward_torque  tau = M~(q_d) qdd_d + h~(q_d, qd_d) + kp e + kd de   (kp = kd = 0: pure)
-    osc                 tau = J^T Lambda a* + N^T M~ (kp_null (q_p - q) - kd_null qd) + h~(q, qd)
+    osc                 tau = J^T (Lambda a* + F_ff) + N^T M~ (kp_null (q_p - q) - kd_null qd) + h~(q, qd)
     force               tau = g~(q) + J^T [motion PD in x, y and orientation;
                                            -(F_d + kfp F_e + kfi int(F_e)) - kd_z vz along z]
                               - kd_null qd
@@ -28,6 +28,12 @@ accelerations (1/s^2, 1/s). ``Lambda = (J M^-1 J^T + lambda I)^-1``, ``N^T = I -
 ``nu = min(1, vmax / |kp e / kd|)`` caps the speed the spring asks for at ``vmax`` (m/s);
 ``vmax = inf`` turns it off. The posture ``q_p`` is the initial joint configuration unless
 ``posture`` is given.
+
+Compliant motion (lecture): ``kp`` and ``kd`` are per axis, so a stiffness turned down on one
+axis makes that direction compliant; ``kp = 0`` there leaves pure damping, ``a* = xdd_d + kd
+(xd_d - xd)``, and the reference's position on that axis is ignored. ``force_ff`` (N, per axis,
+default 0) is a force the site exerts along the axes, ``J^T F_ff`` (e.g. ``[0, 0, -5]`` presses
+on a table with 5 N whatever its height): with ``kp_z = 0`` the contact force settles at it.
 
 Force (lecture's force control with force feedback) presses on a horizontal surface along
 ``-z``: ``F_e = F_d - F_tip`` with ``F_tip`` the normal force of the plant's touch sensor
@@ -365,6 +371,7 @@ def osc(
     posture=None,
     orientation: str = "hold",
     axes: str = "xyz",
+    force_ff=0.0,
     singular_damping=1e-6,
     model_payload=None,
     model_payload_com=None,
@@ -374,7 +381,8 @@ def osc(
     """Operational-space control of the plant's end-effector site (see the module docstring).
 
     The reference is the site position on ``axes`` (m, ``(len(axes),)``) with its rate and
-    acceleration; ``kp``, ``kd`` may be per axis.
+    acceleration; ``kp``, ``kd`` and ``force_ff`` may be per axis (``kp = 0`` on an axis: pure
+    damping there, the compliant direction).
     """
     kind = "osc"
     _choice(kind, "orientation", orientation, ORIENTATION)
@@ -388,12 +396,16 @@ def osc(
         kp_null=kp_null,
         kd_null=kd_null,
         posture=posture,
+        force_ff=force_ff,
         singular_damping=singular_damping,
         model_payload=model_payload,
         model_payload_com=model_payload_com,
     )
     _numbers(kind, u_min=u_min, u_max=u_max)
     idx = _axes(kind, axes)
+    for name, v in (("kp", kp), ("kd", kd), ("force_ff", force_ff)):
+        if np.ndim(v) > 1 or np.size(v) not in (1, len(idx)):
+            raise _R.bad_field(kind, name, f"expected a number or one per axis of {axes!r}, got {v!r}")
     arm = _torque_arm(plant, kind)
     if arm.site is None:
         raise ValueError(f"{kind}: the plant has no end-effector site {arm.site_name!r}")
@@ -402,6 +414,7 @@ def osc(
         "kp": _f(kp),
         "kd": _f(kd),
         "vmax": _f(vmax),
+        "force_ff": _f(force_ff),
         "kp_null": _f(kp_null),
         "kd_null": _f(kd_null),
         "singular_damping": _f(singular_damping),
@@ -441,7 +454,7 @@ def osc(
         nt = jnp.eye(n, dtype=M.dtype) - J.T @ jbar.T
         qp = p["posture"] if "posture" in p else s.posture
         tau0 = M @ (_vec(p, "kp_null", n) * (qp - q) - _vec(p, "kd_null", n) * qd)
-        u = J.T @ (lam @ a) + nt @ tau0 + bias
+        u = J.T @ (lam @ a) + nt @ tau0 + bias + jacp[idx].T @ jnp.broadcast_to(p["force_ff"], (k,))
         return _clip(p, u), s
 
     return Controller(init, _reference_channels(update, k), params, kind)
