@@ -1,5 +1,7 @@
-"""Regenerate every gallery figure: run each script of scripts/gallery/ (but this one and the
-files that start with ``_``) in this process, writing into docs/img/gallery/.
+"""Regenerate every gallery figure into docs/img/gallery/ by running each gallery script.
+
+The scripts are every ``scripts/gallery/*.py`` but this one and the files that start with ``_``;
+each runs in this process, in name order.
 
     python scripts/gallery/make_all.py [--quick] [--out DIR] [--only NAME ...]
 
