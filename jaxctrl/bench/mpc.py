@@ -9,7 +9,8 @@ position error; the state estimate is the EKF on the position.
 * **jaxctrl**: ``batch`` closed loops in one ``jax.vmap``, each with its own effort weight
   ``r`` in ``[0.005, 0.05]``, for the ``gradient`` solver (Adam, ``iterations`` per update)
   and the ``mppi`` solver (``samples`` plans, one round): closed-loop steps (controller
-  updates) per second over the whole batch, best of ``repeat`` runs after compilation.
+  updates) per second over the whole batch, best of ``repeat`` runs after compilation (wall
+  and process CPU seconds: on a shared machine the CPU time is the steadier figure).
 * **python-control** (the peer, on the CPU): ``control.optimal.solve_ocp`` of the same
   discrete-time problem (ZOH model, state known, input range constraint, warm-started from the
   shifted previous solution) once per step of one loop, ``peer_steps`` steps: steps per second.
@@ -45,13 +46,14 @@ def task(solver: str, *, iterations: int = 20, samples: int = 256, periods: int 
 
 
 def _best(fn, repeat):
+    """``(wall s, process CPU s)`` of the fastest of ``repeat`` calls."""
     import jax
 
-    best = float("inf")
+    best = (float("inf"), float("inf"))
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, (time.perf_counter() - t0, time.process_time() - c0))
     return best
 
 
@@ -73,7 +75,7 @@ def jaxctrl_rows(batch=4096, periods=PERIODS, repeat=3, iterations=20, samples=2
         t0 = time.perf_counter()
         ise = jax.block_until_ready(f(r))
         first = time.perf_counter() - t0
-        sec = _best(lambda f=f: f(r), repeat)
+        sec, cpu = _best(lambda f=f: f(r), repeat)
         work = f"{iterations} Adam iterations" if solver == "gradient" else f"{samples} samples, 1 round"
         rows.append(
             {
@@ -82,6 +84,7 @@ def jaxctrl_rows(batch=4096, periods=PERIODS, repeat=3, iterations=20, samples=2
                 "batch": batch,
                 "periods": periods,
                 "seconds": sec,
+                "cpu_s": cpu,
                 "first_call_s": first,
                 "steps_per_s": batch * periods / sec,
                 "ise_median": float(np.median(np.asarray(ise))),
@@ -115,18 +118,19 @@ def peer_row(peer_steps=10):
     x = np.zeros(2)
     guess = np.zeros((1, HORIZON + 1))
     us = []
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(peer_steps):
         res = opt.solve_ocp(sys, timepts, x, cost, cons, terminal_cost=term, initial_guess=guess, print_summary=False)
         u = np.atleast_2d(res.inputs)
         us.append(float(u[0, 0]))
         guess = np.concatenate([u[:, 1:], u[:, -1:]], axis=1)
         x = Ad @ x + Bd[:, 0] * u[0, 0]
-    sec = time.perf_counter() - t0
+    sec, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {
         "name": "python-control optimal.solve_ocp per step (CPU)",
         "steps": peer_steps,
         "seconds": sec,
+        "cpu_s": cpu,
         "steps_per_s": peer_steps / sec,
         "first_inputs": us[:3],
         "version": ct.__version__,
@@ -149,11 +153,13 @@ def run(batch=4096, periods=PERIODS, repeat=3, iterations=20, samples=256, peer_
 def table(res: dict) -> str:
     """The MPC rows as plain text."""
     lines = [f"MPC closed loop: double integrator, horizon {HORIZON} x {H} s, |u| <= 1 ({res['device']})"]
-    lines.append(f"{'':52s} {'batch':>7s} {'seconds':>9s} {'steps/s':>12s} {'vs peer':>9s}")
+    lines.append(f"{'':52s} {'batch':>7s} {'seconds':>9s} {'cpu s':>9s} {'steps/s':>12s} {'vs peer':>9s}")
     for r in res["rows"]:
         ratio = f"{r['ratio_to_peer']:9.1f}" if "ratio_to_peer" in r else ""
-        lines.append(f"{r['name']:52s} {r['batch']:7d} {r['seconds']:9.3f} {r['steps_per_s']:12.4g} {ratio}")
+        lines.append(
+            f"{r['name']:52s} {r['batch']:7d} {r['seconds']:9.3f} {r['cpu_s']:9.3f} {r['steps_per_s']:12.4g} {ratio}"
+        )
     p = res.get("peer")
     if p:
-        lines.append(f"{p['name']:52s} {1:7d} {p['seconds']:9.3f} {p['steps_per_s']:12.4g}")
+        lines.append(f"{p['name']:52s} {1:7d} {p['seconds']:9.3f} {p['cpu_s']:9.3f} {p['steps_per_s']:12.4g}")
     return "\n".join(lines)
