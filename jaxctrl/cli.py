@@ -224,9 +224,9 @@ def cmd_schema(args):
     from jaxctrl import tasks
 
     if args.json:
-        emit_json(args, {"reference": tasks.reference_json(builtin_only=not args.all), **provenance()})
+        emit_json(args, {"reference": tasks.reference_json(), **provenance()})
     else:
-        sys.stdout.write(tasks.schema_markdown(builtin_only=not args.all))
+        sys.stdout.write(tasks.schema_markdown())
     return 0
 
 
@@ -249,7 +249,6 @@ def build_parser():
     t = sub.add_parser("tasks", help="list the built-in tasks")
     t.set_defaults(fn=cmd_tasks)
     sc = sub.add_parser("schema", help="the task-file reference: every section, key and kind (docs/schema.md)")
-    sc.add_argument("--all", action="store_true", help="list registered kinds that are not jaxctrl's own too")
     add_json_argument(sc, "the reference as data")
     sc.set_defaults(fn=cmd_schema)
     import importlib
