@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxctrl import registry as _R
+from jaxctrl import signals
 from jaxctrl._types import Controller
 
 OPS = {"<": jnp.less, "<=": jnp.less_equal, ">": jnp.greater, ">=": jnp.greater_equal}
@@ -309,6 +310,37 @@ def sequence_metrics(s: SequenceState) -> dict:
         "law_switch_rate": s.switches / jnp.where(s.t > 0, s.t, 1.0),
         "law": s.law,
     }
+
+
+def law_trace(controller: Controller, params, reference, reference_params, y, h: float):
+    """The active law at every controller update of a recorded run, replayed from its measurements.
+
+    The sequence is deterministic given what it saw, so running its updates again over the
+    measurements of a trajectory (``trajectory.y_meas`` at the controller ticks, every
+    ``control_period / dt`` rows) gives the law behind each command, for plots and checks.
+    The controller's params must be those of the run (no gain schedule).
+
+    Args:
+      controller: a :func:`sequence`.
+      params: its params (``params["controller"]`` of the run).
+      reference: the run's reference signal; ``reference_params`` its params.
+      y: (n, ny) the measurements at the controller updates, the first one at ``t = 0``.
+      h: the controller period, s.
+
+    Returns:
+      ``(law, state)``: (n,) int32 index of the law active over each period, and the
+      :class:`SequenceState` after the last update.
+    """
+    y = jnp.asarray(y)
+
+    def tick(s, k):
+        ref = signals.sample(reference, reference_params, k * h)
+        _, s = controller.update(params, s, ref, y[k], h)
+        return s, s.law
+
+    s0 = controller.init(params, y[0])
+    final, laws = jax.lax.scan(tick, s0, jnp.arange(y.shape[0]))
+    return laws, final
 
 
 def turn(rate=None, *, radius=None, v0=1.0) -> Controller:
