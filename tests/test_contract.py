@@ -77,6 +77,7 @@ def _gain_sets(cparams, n=3):
         if not jnp.issubdtype(x.dtype, jnp.floating):
             return jnp.broadcast_to(x, (n,) + x.shape)
         s = scale.reshape((n,) + (1,) * x.ndim).astype(x.dtype)
+        x = jnp.broadcast_to(x, (n,) + x.shape)  # array leaves too (a policy's weights)
         return jnp.where(jnp.isfinite(x), x * s, x)
 
     return jax.tree.map(one, cparams)
