@@ -20,6 +20,7 @@ A task states the result it exists to show in an ``[expect]`` table (docs/tasks.
 
 from __future__ import annotations
 
+import copy
 import math
 import re
 
@@ -152,10 +153,9 @@ def in_range(entry: dict, x) -> bool:
     return bool(np.all((x >= lo) & (x <= hi)))
 
 
-def spans_of_claims(name, desc) -> list[tuple[int, int]]:
+def spans_of_claims(name, config, comments, desc) -> list[tuple[int, int]]:
     """Where the [expect] texts sit in the description; each text must be in the file."""
     spans = []
-    config = CONFIGS[name]
     for key, spec in config.get("expect", {}).items():
         if key in ("stable", "classification"):
             continue
@@ -163,7 +163,7 @@ def spans_of_claims(name, desc) -> list[tuple[int, int]]:
             text = entry.get("text")
             if text is None:
                 continue
-            assert text in desc or text in COMMENTS[name], f"{name}: expect.{key}.text {text!r} is not in the file"
+            assert text in desc or text in comments, f"{name}: expect.{key}.text {text!r} is not in the file"
             x = claimed(text, key, config)
             if key == "output" and x is not None:  # "stops at 4 s": the time of the output claim
                 assert close(x, entry["at"]), f"{name}: expect.output: the text {text!r} says {x:g} s, not at"
@@ -176,14 +176,13 @@ def spans_of_claims(name, desc) -> list[tuple[int, int]]:
     return spans
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_description_numbers_are_claims_or_values(name):
-    config = CONFIGS[name]
+def check_description(name, config, comments):
+    """Part (a) for one task: every number of its description is a claim or a value of the file."""
     desc = str(config.get("description", ""))
     assert desc, f"{name}: no description"
-    spans = spans_of_claims(name, desc)
+    spans = spans_of_claims(name, config, comments, desc)
     values = numbers_of(config)
-    comment_numbers = [float(m.group(1)) for m in NUMBER.finditer(COMMENTS[name])]
+    comment_numbers = [float(m.group(1)) for m in NUMBER.finditer(comments)]
     tables = {k: v for k, v in config.items() if isinstance(v, dict) and k != "expect"}
     for m in ASSIGNED.finditer(desc):
         if any(a <= m.start() < b for a, b in spans):  # inside a claim: "c/kp = 0.1 rad" is a result
@@ -223,14 +222,47 @@ def test_description_numbers_are_claims_or_values(name):
             )
 
 
-@pytest.mark.parametrize("name", [n for n in NAMES if "sweep" not in CONFIGS[n] and "tune" not in CONFIGS[n]])
-def test_result_words_have_claims(name):
-    config = CONFIGS[name]
+def check_result_words(name, config):
     desc = str(config.get("description", "")).lower()
     have = set(config.get("expect", {}))
     for word, keys in QUALITATIVE.items():
         if word in desc:
             assert have & keys, f"{name}: the description says {word!r}; [expect] needs one of {sorted(keys)}"
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_description_numbers_are_claims_or_values(name):
+    check_description(name, CONFIGS[name], COMMENTS[name])
+
+
+@pytest.mark.parametrize("name", [n for n in NAMES if "sweep" not in CONFIGS[n] and "tune" not in CONFIGS[n]])
+def test_result_words_have_claims(name):
+    check_result_words(name, CONFIGS[name])
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (("no overshoot", "32 % overshoot"), "claims 32, outside"),  # the text no longer in the range
+        (("kd = 390", "kd = 100"), "the file has controller.kd = 390.0"),
+        (("by PD", "by PD (settles in 3 ms)"), "beside a result"),
+        (("at 200 rad/s", "at 250 rad/s"), "is not in the file"),
+        (("PD on the", "PD, 1.5x faster, on the"), "neither a claim of [expect] nor a value"),
+    ],
+)
+def test_drifted_prose_is_caught(edit, message):
+    """The reader bites: msd_pd_critical's description edited away from its claims and values."""
+    config = copy.deepcopy(CONFIGS["msd_pd_critical"])
+    config["description"] = config["description"].replace(*edit)
+    expect = config["expect"]
+    if edit[0] == "no overshoot":
+        expect["overshoot"]["text"] = edit[1]
+    with pytest.raises(AssertionError, match=re.escape(message)):
+        check_description("msd_pd_critical", config, COMMENTS["msd_pd_critical"])
+    del expect["overshoot"]
+    config["description"] = CONFIGS["msd_pd_critical"]["description"]
+    with pytest.raises(AssertionError, match="says 'overshoot'"):
+        check_result_words("msd_pd_critical", config)
 
 
 # ------------------------------------------------------------------------------ the simulation
