@@ -65,17 +65,23 @@ def emit_json(args, obj) -> None:
         write_atomic(args.json, text)
 
 
+def _shown(k, v) -> str:
+    """A metric as the terminal table shows it: floats to 6 significant digits, per-channel
+    lists element by element, ``None`` as never / n/a."""
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    if v is None:
+        return "never (inf)" if k.endswith("_time") else "n/a"
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_shown(k, x) for x in v) + "]"
+    return str(v)
+
+
 def _table(name, metrics):
     lines = [f"task: {name}"]
     width = max(len(k) for k in metrics)
     for k, v in metrics.items():
-        if isinstance(v, float):
-            s = f"{v:.6g}"
-        elif v is None:
-            s = "never (inf)" if k.endswith("_time") else "n/a"
-        else:
-            s = str(v)
-        lines.append(f"  {k:<{width}}  {s}")
+        lines.append(f"  {k:<{width}}  {_shown(k, v)}")
     return "\n".join(lines)
 
 
@@ -303,6 +309,12 @@ def main(argv=None):
             raise
         print(f"{exc}; to resume, rerun: {_resume_hint(argv)}", file=sys.stderr)
         return exc.exit_code
+    except KeyboardInterrupt:  # Ctrl-C before a resumable loop took the signal (while compiling)
+        if args.debug:
+            raise
+        hint = f"{_resume_hint(argv)} (a sweep or tune resumes from its store)"
+        print(f"stopped by SIGINT; rerun: {hint}", file=sys.stderr)
+        return 130
     except BrokenPipeError:  # the reader went away (`jaxctrl ... | head`): stop quietly
         import os
 

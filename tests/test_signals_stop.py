@@ -166,3 +166,21 @@ def test_no_temporary_files_left(straight):
     left = [p for p in straight.rglob("*") if p.name.endswith(".tmp") or ".tmp." in p.name]
     assert not left, left
     assert os.path.getsize(straight / "tune" / "tuned.json") > 0
+
+
+def test_ctrl_c_before_a_resumable_loop_is_one_line(monkeypatch, capsys):
+    """Ctrl-C while a command compiles (before a sweep or tune takes the signal over) exits 130
+    with one line naming the rerun, not a traceback."""
+    parser = cli.build_parser()
+
+    def stopped(args):
+        raise KeyboardInterrupt
+
+    real = parser.parse_args
+    monkeypatch.setattr(cli, "build_parser", lambda: parser)
+    monkeypatch.setattr(parser, "parse_args", lambda argv: real(argv).__class__(**{**vars(real(argv)), "fn": stopped}))
+    assert cli.main(["simulate", "msd_pd_critical"]) == 130
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("stopped by SIGINT; rerun: jaxctrl simulate msd_pd_critical"), err
+    with pytest.raises(KeyboardInterrupt):
+        cli.main(["--debug", "simulate", "msd_pd_critical"])
