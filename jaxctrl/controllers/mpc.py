@@ -439,7 +439,7 @@ def mpc(
         samples = _int(own, "samples", samples, 2)
         _R.positive(own, "noise_std", noise_std, "units of u")
         params["noise_std"] = _f(noise_std)
-        params["seed"] = jnp.asarray(seed, jnp.int32)
+        params["seed"] = _f(seed)  # a float leaf (jax.grad over the params passes it); read as an integer
     if solver == "mppi":
         _R.positive(own, "temperature", temperature, "units of the cost")
         params["temperature"] = _f(temperature)
@@ -468,7 +468,9 @@ def mpc(
             cov=jnp.eye(z.shape[0], dtype=dtype) * (std**2).astype(dtype),
             plan=jnp.broadcast_to(u0, (N, nu)),
             u_prev=u0,
-            key=jax.random.PRNGKey(p["seed"]) if "seed" in p else jnp.zeros((2,), jnp.uint32),
+            key=jax.random.PRNGKey(jnp.round(p["seed"]).astype(jnp.int32))
+            if "seed" in p
+            else jnp.zeros((2,), jnp.uint32),
             cost=jnp.zeros((), dtype),
         )
 
@@ -519,7 +521,17 @@ def mpc(
             z_next = z
         return u, MPCState(z_next, cov, U, u, key, J(U))
 
-    return Controller(init, update, params, kind="mpc")
+    # One compiled program for the update wherever it is called from (inlined in a rollout):
+    # a direct call and a jitted one give the same bits, where op-by-op float32 would differ
+    # by roundoff in the sampling solvers' weighted sums.
+    update_jit = jax.jit(update, static_argnums=4)
+
+    def update_any(p, s, ref, y, h):
+        if isinstance(h, int | float):
+            return update_jit(p, s, ref, y, float(h))
+        return update(p, s, ref, y, h)
+
+    return Controller(init, update_any, params, kind="mpc")
 
 
 SCHEMA = {
