@@ -22,7 +22,6 @@ import numpy as np
 
 from jaxctrl import registry as _R
 from jaxctrl._types import Plant
-from jaxctrl.plants import _state as _st
 from jaxctrl.plants.analytic import ode_plant
 
 # The outputs of unicycle_box, in order (a sequence controller names them in its conditions).
@@ -133,9 +132,10 @@ def unicycle_box(v0=1.0, box=(-2.0, -1.25, 2.0, 1.25), max_range=3.0, x0=(0.0, 1
     def observe(p, x):
         px, py, th = x
         box_, reach = p["box"], p["max_range"]
-        ranges = [ray_box(px, py, jnp.cos(th + a), jnp.sin(th + a), box_, reach) for a in RAY_ANGLES]
-        dist, head = wall_estimate(ranges[1], ranges[2])
-        return _st.join((box_distance(px, py, box_), dist, head, *ranges, px, py, th))
+        ang = th + jnp.asarray(RAY_ANGLES, th.dtype)  # (3,): the three rays in one cast
+        ranges = ray_box(px, py, jnp.cos(ang), jnp.sin(ang), box_, reach)
+        dist, head = wall_estimate(ranges[1:2], ranges[2:3])
+        return jnp.concatenate([box_distance(px, py, box_), dist, head, ranges, px, py, th])
 
     params = {"v0": _f(v0), "box": _f(box), "max_range": _f(max_range), "x0": _f(x0) * jnp.ones(3)}
     plant = ode_plant(
