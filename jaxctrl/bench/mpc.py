@@ -10,7 +10,7 @@ position error; the state estimate is the EKF on the position.
   ``r`` in ``[0.005, 0.05]``, for the ``gradient`` solver (Adam, ``iterations`` per update)
   and the ``mppi`` solver (``samples`` plans, one round): closed-loop steps (controller
   updates) per second over the whole batch, best of ``repeat`` runs after compilation (wall
-  and process CPU seconds: on a shared machine the CPU time is the steadier figure).
+  seconds, and the process's CPU seconds by ``time.process_time`` beside them).
 * **python-control** (the peer, on the CPU): ``control.optimal.solve_ocp`` of the same
   discrete-time problem (ZOH model, state known, input range constraint, warm-started from the
   shifted previous solution) once per step of one loop, ``peer_steps`` steps: steps per second.
