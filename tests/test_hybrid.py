@@ -167,6 +167,12 @@ def test_task_paths_and_bad_conditions():
         ("inputs", ["wall_distance", "heading"], "controller.laws[0].inputs: unknown output 'heading'"),
         ("kind", "wall_folower", "controller.laws[0].kind: unknown kind 'wall_folower' (did you mean 'wall_follower'"),
         ("k3", 1.0, "controller.laws[0].k3: controller kind 'wall_follower' has no field 'k3'"),
+        (
+            "until",
+            "y[12] > 1.5",
+            "controller.kind: 'sequence' does not fit plant 'unicycle_box', which has 9 outputs and 1 input: "
+            "ValueError: laws[0].until: reads output y[12], but the plant's output has shape (9,)",
+        ),
     ]
     for key, value, message in bad:
         c = {

@@ -248,6 +248,24 @@ def sequence(laws: Sequence[Law], *, outputs: Sequence[str] | None = None) -> Co
         "until": {nm: it[2][1] for nm, it in zip(names, items, strict=True) if it[2][1] is not None},
     }
 
+    used = [
+        (f"laws[{k}].{what}", j)
+        for k, (_, trig, until, inputs) in enumerate(items)
+        for what, js in (
+            ("trigger", [c.index for c in trig[0]] if isinstance(trig[0], tuple) else []),
+            ("until", [c.index for c in until[0]] if isinstance(until[0], tuple) else []),
+            ("inputs", list(inputs or ())),
+        )
+        for j in js
+    ]
+
+    def check(y):
+        """Refuse an output index the plant does not have (JAX would clamp it silently)."""
+        ny = y.shape[0] if y.ndim == 1 else None
+        for where, j in used:
+            if ny is None or j >= ny:
+                raise ValueError(f"{where}: reads output y[{j}], but the plant's output has shape {tuple(y.shape)}")
+
     def view(k, y):
         inputs = items[k][3]
         return y if inputs is None else jnp.stack([y[j] for j in inputs])
@@ -258,6 +276,7 @@ def sequence(laws: Sequence[Law], *, outputs: Sequence[str] | None = None) -> Co
         return jnp.asarray(which == "trigger") if out is None else out
 
     def init(p, y0):
+        check(y0)
         ok = jnp.stack([holds(p, "trigger", k, y0) for k in range(n)])
         first = jnp.where(jnp.any(ok), jnp.argmax(ok), 0).astype(jnp.int32)
         sub = tuple(items[k][0].init(p["laws"][names[k]], view(k, y0)) for k in range(n))
@@ -265,6 +284,7 @@ def sequence(laws: Sequence[Law], *, outputs: Sequence[str] | None = None) -> Co
         return SequenceState(first, sub, jnp.zeros((), jnp.int32), z - jnp.inf, z + jnp.inf, z)
 
     def update(p, s, ref, y, h):
+        check(y)
         ended = jnp.stack([holds(p, "until", k, y) for k in range(n)])[s.law]
         ok = jnp.stack([holds(p, "trigger", k, y) for k in range(n)])
         # The laws after the active one, in cyclic order; the first whose trigger holds.
