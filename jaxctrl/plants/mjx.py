@@ -55,6 +55,7 @@ MODELS = {
     "arm2": "arm2.xml",
     "panda": "panda.xml",
     "panda_table": "panda_table.xml",
+    "panda_table_smooth": "panda_table_smooth.xml",
 }
 PHYSICAL = (
     "payload_mass",
