@@ -167,6 +167,8 @@ def test_task_paths_and_bad_conditions():
         ("inputs", ["wall_distance", "heading"], "controller.laws[0].inputs: unknown output 'heading'"),
         ("kind", "wall_folower", "controller.laws[0].kind: unknown kind 'wall_folower' (did you mean 'wall_follower'"),
         ("k3", 1.0, "controller.laws[0].k3: controller kind 'wall_follower' has no field 'k3'"),
+        ("v0", 0.0, "controller.laws[0].v0: expected a non-zero speed"),
+        ("inputs", 3.5, "controller.laws[0].inputs: expected a non-empty list of outputs, got 3.5"),
         (
             "until",
             "y[12] > 1.5",

@@ -237,7 +237,7 @@ def sequence(laws: Sequence[Law], *, outputs: Sequence[str] | None = None) -> Co
         until = _condition(item.until, outputs, f"{where}.until")
         inputs = None
         if item.inputs is not None:
-            if isinstance(item.inputs, str | int) or not item.inputs:
+            if not isinstance(item.inputs, list | tuple) or not item.inputs:
                 raise ValueError(f"{where}.inputs: expected a non-empty list of outputs, got {item.inputs!r}")
             inputs = tuple(_resolve(s, outputs, f"{where}.inputs") for s in item.inputs)
         items.append((item.controller, trig, until, inputs))
@@ -456,7 +456,10 @@ def sequence_task(
                 known = sorted({*_R.kinds("controller"), *LAW_KINDS})
                 hint = _R.did_you_mean(kind, known)
                 raise _R.ConfigError(f"{where}: {at}.kind: unknown kind {kind!r}{hint}; expected one of {known}")
-        ctrl = entry.build(fields, ctx, where=where, label=at)
+        try:
+            ctrl = entry.build(fields, ctx, where=where, label=at)
+        except _R.ConfigError as exc:  # already in the law's words: not relabelled as controller.FIELD
+            raise _R.ConfigError(str(exc)) from None
         if not isinstance(ctrl, Controller):
             raise _R.ConfigError(f"{where}: {at}.kind: {kind!r} returned a {type(ctrl).__name__}, not a Controller")
         name = conds.get("name")
