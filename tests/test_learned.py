@@ -107,15 +107,15 @@ def test_gradient_wrt_weights_matches_finite_differences(x64):
         return jnp.sum((1.0 - y) ** 2) * exp.dt
 
     w0 = p0["controller"]["weights"]
-    g = jax.jit(jax.grad(loss))(w0)
-    f = jax.jit(loss)
+    vg = jax.jit(jax.value_and_grad(loss))  # one program for the gradient and the differences
+    _, g = vg(w0)
     rng = np.random.default_rng(0)
     eps = 1e-6
     for _ in range(3):
         v = jax.tree.map(lambda a: jnp.asarray(rng.normal(size=a.shape)), w0)
-        fd = (f(jax.tree.map(lambda a, b: a + eps * b, w0, v)) - f(jax.tree.map(lambda a, b: a - eps * b, w0, v))) / (
-            2 * eps
-        )
+        f_plus = vg(jax.tree.map(lambda a, b: a + eps * b, w0, v))[0]
+        f_minus = vg(jax.tree.map(lambda a, b: a - eps * b, w0, v))[0]
+        fd = (f_plus - f_minus) / (2 * eps)
         ad = sum(jnp.vdot(a, b) for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(v), strict=True))
         np.testing.assert_allclose(float(ad), float(fd), rtol=1e-6, atol=1e-9)
         assert abs(float(ad)) > 1e-6  # the direction matters: not a zero gradient
