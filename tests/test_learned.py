@@ -152,7 +152,7 @@ def test_task_tune_table_expands_the_weights_group():
     ("change", "field", "text"),
     [
         ({"features": ["error", "speed"]}, "features", "unknown feature 'speed'"),
-        ({"hidden": [16, 0]}, "hidden", "positive integers"),
+        ({"hidden": [16, 0]}, "hidden", "integers from 1 to 4096"),
         ({"u_max": float("inf")}, "u_max", "finite"),
         ({"u_min": 4.0}, "u_max", "u_min < u_max"),
     ],

@@ -38,6 +38,7 @@ from jaxctrl._types import Controller
 
 FEATURES = ("error", "measurement", "reference", "integral", "derivative")
 KIND = "mlp"
+MAX_UNITS = 4096  # per hidden layer: a "small" policy; a larger one is a mistake in the file
 
 
 class MLPState(NamedTuple):
@@ -75,9 +76,10 @@ def _sizes(hidden) -> tuple[int, ...]:
     if isinstance(hidden, int | np.integer) and not isinstance(hidden, bool):
         hidden = (hidden,)
     ok = isinstance(hidden, Sequence) and not isinstance(hidden, str)
-    ok = ok and all(isinstance(h, int | np.integer) and not isinstance(h, bool) and h >= 1 for h in hidden)
+    ok = ok and all(isinstance(h, int | np.integer) and not isinstance(h, bool) and 1 <= h <= MAX_UNITS for h in hidden)
     if not ok:
-        raise _R.bad_field(KIND, "hidden", f"expected a list of positive integers (units per layer), got {hidden!r}")
+        msg = f"expected a list of integers from 1 to {MAX_UNITS} (units per layer), got {hidden!r}"
+        raise _R.bad_field(KIND, "hidden", msg)
     return tuple(int(h) for h in hidden)
 
 
