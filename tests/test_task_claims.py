@@ -14,8 +14,8 @@ A task states the result it exists to show in an ``[expect]`` table (docs/tasks.
     tasks describe their maps and tuning runs (tests/test_sweep_tasks.py, tests/test_tune.py):
     only their numbers are read.
 (b) every task with an ``[expect]`` table is simulated (float32, the default) and held to its
-    claims: in the default suite the README's first task, an output claim and the groups of tasks
-    that share one compiled rollout; every other analytic task and the MJX arms under ``-m slow``.
+    claims: in the default suite the README's first task and the groups of tasks that share one
+    compiled rollout; every other analytic task and the MJX arms under ``-m slow``.
 """
 
 from __future__ import annotations
@@ -291,9 +291,8 @@ GROUPS = [
     ("backlash_pid", "backlash_pid_no_play"),
 ]
 GROUP_OF = {n: g for g in GROUPS for n in g}
-# The default suite's share: the README's first task, the groups and an output claim; the rest
-# run under -m slow.
-DEFAULT = ["msd_pd_critical", "finite_time_stop", *(n for g in GROUPS for n in g)]
+# The default suite's share: the README's first task and the groups; the rest run under -m slow.
+DEFAULT = ["msd_pd_critical", *(n for g in GROUPS for n in g)]
 
 
 def structure(config):
