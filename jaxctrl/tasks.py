@@ -215,6 +215,7 @@ EXPECT_ENTRY_FIELDS = {
     "max": "upper bound (instead of value)",
     "of": "another task (a built-in name): the claim is that task's metric divided by this one's",
     "at": "time, s (output only)",
+    "channel": "index of the output channel (output only; default: every channel)",
     "text": "the words of the description or a comment that state the claim",
 }
 BOOL_FIELDS = {"discrete", "reset_on_step", "pwm_averaged", "smooth_forward", "bumpless"}
@@ -1198,11 +1199,13 @@ def _expect_table(where, tab):
                 if k in ("text", "of"):
                     if not isinstance(v, str) or not v.strip():
                         _err(where, f"{sub}.{k}", f"expected a non-empty string, got {v!r}")
-                elif k == "at":
+                elif k in ("at", "channel"):
                     if key != "output":
-                        _err(where, f"{sub}.at", "only an output claim has a time (expect.output = {at = ..., ...})")
-                    if not _is_number(v) or not math.isfinite(v) or v < 0:
+                        _err(where, f"{sub}.{k}", f"only an output claim has a {k} (expect.output = {{at = ..., ...}})")
+                    if k == "at" and (not _is_number(v) or not math.isfinite(v) or v < 0):
                         _err(where, f"{sub}.at", f"expected a time >= 0 (s), got {v!r}")
+                    if k == "channel" and (not isinstance(v, int) or isinstance(v, bool) or not 0 <= v < 2**31):
+                        _err(where, f"{sub}.channel", f"expected an output index >= 0, got {v!r}")
                 else:
                     _check_numeric(where, f"{sub}.{k}", v)
             has_value, has_bound = "value" in entry, "min" in entry or "max" in entry

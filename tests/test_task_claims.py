@@ -165,8 +165,9 @@ def spans_of_claims(name, config, comments, desc) -> list[tuple[int, int]]:
                 continue
             assert text in desc or text in comments, f"{name}: expect.{key}.text {text!r} is not in the file"
             x = claimed(text, key, config)
-            if key == "output" and x is not None:  # "stops at 4 s": the time of the output claim
-                assert close(x, entry["at"]), f"{name}: expect.output: the text {text!r} says {x:g} s, not at"
+            if key == "output" and x is not None:  # "stops at 4 s" (the time) or "near 5 N" (the value)
+                ok = close(x, entry["at"]) or in_range(entry, x)
+                assert ok, f"{name}: expect.output: the text {text!r} says {x:g}, neither at nor in the range"
             elif x is not None:
                 assert in_range(entry, x), f"{name}: expect.{key}: the text {text!r} claims {x:g}, outside {entry}"
             start = desc.find(text)
@@ -347,7 +348,7 @@ def check_claims(name):
         for entry in entries(spec):
             if key == "output":
                 i = int(np.argmin(np.abs(got["_t"] - entry["at"])))
-                x = got["_y"][i]
+                x = got["_y"][i] if "channel" not in entry else got["_y"][i, entry["channel"]]
             else:
                 x = got[key]
                 if "of" in entry:
@@ -404,6 +405,7 @@ def test_expect_table_is_validated(tmp_path):
         "effort = {of = 'pwm_joynt', value = 1.0, tol = 0.1}": "expect.effort.of: no built-in task 'pwm_joynt'",
         "output = {value = 0.0, tol = 0.1}": "expect.output.at: missing",
         "overshoot = {value = 0.0, tol = 0.1, at = 1.0}": "expect.overshoot.at: only an output claim",
+        "output = {at = 1.0, channel = -1, value = 0.0, tol = 0.1}": "expect.output.channel: expected an output index",
         "overshoot = 'none'": "expect.overshoot: expected a table",
     }
     for line, msg in bad.items():
