@@ -80,6 +80,9 @@ def _c_rollout(task, steps):
     samp = jax.jit(lambda t: signals.sample(task.reference, pr, t))
 
     def obs():
+        # The site at the current qpos (mj_step leaves the kinematics of the step's start); the
+        # touch sensor as mj_step computed it, which is what the MJX plant outputs too.
+        mujoco.mj_kinematics(mj, d)
         return np.concatenate([d.site_xpos[site], d.sensordata[touch], d.qpos, d.qvel])
 
     c = ctrl.init(pc, jnp.asarray(obs()))
