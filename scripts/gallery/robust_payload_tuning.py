@@ -8,8 +8,8 @@ tasks/models/arm2.xml (links 0.5 m / 1 kg and 0.4 m / 0.8 kg in a vertical plane
 The loss is the ISE of the joint error: stiffer gains follow an unmodelled payload better but
 feed more noise into the torques. ``jc.tune`` tunes kp and kd (common to both joints) twice:
 nominal, with no payload, and robust, the smooth maximum (``jc.tuning.reduce_scenarios``) over
-payloads of 0, 1/3, 2/3 and 1 kg at the tip (1 kg is about what the 30 N m shoulder holds at full reach). Both are then
-evaluated across payloads.
+payloads of 0, 1/3, 2/3 and 1 kg at the tip (held out straight, the Panda's 3 kg would need more
+than this arm's 30 N m shoulder). Both are then evaluated across payloads.
 
     python scripts/gallery/robust_payload_tuning.py [--quick] [--out DIR]
 """
