@@ -52,7 +52,16 @@ def test_gallery_has_scripts():
     assert {"thermostat_hysteresis", "pd_critical_msd", "phase_portraits"} <= names
 
 
-@pytest.mark.parametrize("path", _scripts(), ids=lambda p: p.stem)
+# Their --quick runs compile MJX programs (a reverse-mode tune, the Panda): about a minute of CPU
+# each, so they run under -m slow with the full runs.
+MJX_QUICK = {"arm7_computed_torque_vs_pd", "robust_payload_tuning"}
+
+
+def _quick_params():
+    return [pytest.param(p, marks=pytest.mark.slow) if p.stem in MJX_QUICK else p for p in _scripts()]
+
+
+@pytest.mark.parametrize("path", _quick_params(), ids=lambda p: p.stem)
 def test_script_quick(path, tmp_path, monkeypatch, capsys):
     module = _load(path, monkeypatch)
     pngs = module.main(["--quick", "--out", str(tmp_path)])
@@ -87,6 +96,13 @@ def test_page_links_existing_figures_and_scripts():
     for rel in images:
         stem = Path(rel).stem
         assert any(stem == s or stem.startswith(s + "_") for s in stems), f"no gallery script writes {rel}"
+
+
+def test_every_script_is_on_the_page():
+    text = DOC.read_text()
+    for p in _scripts():
+        assert f"img/gallery/{p.stem}" in text, f"docs/gallery.md shows no figure of scripts/gallery/{p.name}"
+        assert f"python scripts/gallery/{p.name}" in text, f"docs/gallery.md gives no command for {p.name}"
 
 
 @pytest.mark.slow
