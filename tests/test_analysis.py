@@ -327,6 +327,7 @@ def test_damping_class_agrees_with_simulation(x64):
             assert float(np.asarray(mets["damping_ratio"])[i, 0]) == pytest.approx(out["damping_ratio"], abs=0.03)
 
 
+@pytest.mark.slow
 def test_damping_class_third_order_agrees_with_simulation(x64):
     # 1/(s+1)^3 under kp = 4: a fast real pole and a slow, lightly damped dominant pair.
     system, params, ref = tf_loop([1.0], [1.0, 3.0, 3.0, 1.0], 4.0)
@@ -382,6 +383,7 @@ def test_cli_analyze_json_keys(capsys, tmp_path):
     assert cli.main(["analyze", "hvac_bang_bang_chatter"]) == 2
 
 
+@pytest.mark.slow
 def test_cli_plots(tmp_path, capsys):
     d = tmp_path / "figs"
     assert cli.main(["analyze", "deadtime_fopdt_pi", "--plot", str(d)]) == 0

@@ -32,6 +32,7 @@ def test_p_control_first_order_time_constant(x64):
     assert jc.CLASSES[int(res.metrics["classification"][0])] == "overdamped"
 
 
+@pytest.mark.slow
 def test_ramp_error_is_c_over_kp():
     task = tasks.load("p_ramp_tracking")  # c = 3 rad/s, kp = 30
     m = task.run().metrics
@@ -50,7 +51,9 @@ def test_pi_ramp_critically_damped_zero_error():
     assert float(ff["ise"]) < 1e-3 * float(m["ise"])
 
 
-@pytest.mark.parametrize("zeta", [0.05, 0.2, 0.5, 0.7])
+@pytest.mark.parametrize(
+    "zeta", [z if z == 0.5 else pytest.param(z, marks=pytest.mark.slow) for z in (0.05, 0.2, 0.5, 0.7)]
+)
 def test_second_order_overshoot_and_damping(zeta):
     # Open-loop m x'' + b x' + k x = u, u = unit step: overshoot exp(-zeta pi / sqrt(1 - zeta^2)).
     wn = 10.0
@@ -89,6 +92,7 @@ def test_damping_fit_of_slow_modes_in_float32(zeta, wn_h, offset):
     np.testing.assert_allclose(float(fit_wn), wn, rtol=rtol)
 
 
+@pytest.mark.slow
 def test_msd_lecture_exercise_natural_and_pd():
     # m = 1, k = 1e4, b = 10: w0 = 100 rad/s, zeta = 0.05 (underdamped); PD kp = 3e4, kd = 390
     # makes w_n = 200 rad/s and zeta = 1.
@@ -103,6 +107,7 @@ def test_msd_lecture_exercise_natural_and_pd():
     np.testing.assert_allclose(float(m1["steady_state"][0]), 3e4 / 4e4, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_gravity_offset_of_pd_removed_by_pid():
     pd = tasks.load("joint_vertical_pd").run().metrics
     th = float(pd["steady_state"][0])
@@ -118,6 +123,7 @@ def test_gravity_offset_of_pd_removed_by_pid():
     assert abs(float(tasks.load("arm_box_torque_pi").run().metrics["steady_state_error"][0])) < 1e-3
 
 
+@pytest.mark.slow
 def test_cruise_control_offset_and_pi():
     p = tasks.load("cruise_slope_p").run().metrics
     # Steady state of m v' = kp (r - v) - drag v - m g sin(slope) = 0.
@@ -127,6 +133,7 @@ def test_cruise_control_offset_and_pi():
     assert abs(float(pi["steady_state_error"][0])) < 0.01
 
 
+@pytest.mark.slow
 def test_velocity_p_at_1hz_stability_boundary():
     # q_{k+1} = q_k + kp (q_d - q_k) - 1 at 1 Hz: stable iff 0 < kp < 2; offset 1/kp.
     for kp, stable in [(0.5, True), (1.5, True), (1.9, True), (2.1, False), (3.0, False)]:
@@ -140,6 +147,7 @@ def test_velocity_p_at_1hz_stability_boundary():
             assert all(np.all(np.isfinite(np.asarray(m[k]))) for k in finite)
 
 
+@pytest.mark.slow
 def test_bang_bang_chatter_without_hysteresis():
     chatter = tasks.load("hvac_bang_bang_chatter").run(record="both")
     hyst = tasks.load("hvac_bang_bang_hysteresis").run(record="both")
@@ -169,6 +177,7 @@ def test_finite_time_stopping():
     assert float(lin.trajectory.y[-1, 0]) > 0.1
 
 
+@pytest.mark.slow
 def test_wall_follower_damped_spring():
     m = tasks.load("wall_follower").run().metrics
     # e'' + k1 e' + k2 e = 0 near the wall: zeta = k1 / (2 sqrt(k2)) = 0.9, w_n = 1.
@@ -284,6 +293,7 @@ def test_pendulum_small_angle_period():
     assert abs(np.max(th) - 0.05) < 1e-5 and w.shape[1] == 1
 
 
+@pytest.mark.slow
 def test_array_vector_field_equals_the_component_form(x64):
     """A user plant written on flat (n,) vectors (ode_plant's default) runs the same loop as the
     built-in plant written on (1,) components; plant.ode takes and returns flat vectors."""
@@ -308,6 +318,7 @@ def test_array_vector_field_equals_the_component_form(x64):
     assert builtin.observe(builtin.params, x).shape == (1,)  # a flat state is accepted too
 
 
+@pytest.mark.slow
 def test_lti_component_and_vector_states_agree(x64, monkeypatch):
     """Small LTI states are carried as components, large ones as a vector: the same loop."""
     from jaxctrl.plants import lti

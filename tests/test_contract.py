@@ -160,13 +160,18 @@ def _kinds_of(name):
     return {("plant", cfg["plant"]["kind"]), ("controller", cfg["controller"]["kind"])}
 
 
+# Tasks whose compile costs far more than another task with the same kinds (MPPI's vmapped
+# samples, the navigator's rays): the cover takes them only for a kind no other task has.
+HEAVY = {"mppi_pendulum_swingup", "coastal_navigator", "delay_smith", "third_order_p"}
+
+
 def _cover(cases):
-    """Few of the cases' tasks that together use every kind (greedy set cover)."""
+    """Few of the cases' tasks that together use every kind (greedy set cover, cheap tasks first)."""
     names = [p.stem for p in tasks.tasks_dir().glob("*.toml")] + list(EXTRA)
     by_task = {n: k for n in names if (k := _kinds_of(n)) <= set(cases)}
     left, chosen = set(cases), []
     while left:
-        best = max(sorted(by_task), key=lambda n: len(by_task[n] & left))
+        best = max(sorted(by_task), key=lambda n: (len(by_task[n] & left) > 0, n not in HEAVY, len(by_task[n] & left)))
         chosen.append(best)
         left -= by_task[best]
     return sorted(chosen)
@@ -190,7 +195,16 @@ def _is_arm_controller(kind):
     return isinstance(entry.factory, str) and "model_based" in entry.factory
 
 
-@pytest.mark.parametrize("name", [n if n in COVER else pytest.param(n, marks=pytest.mark.slow) for n in ANALYTIC])
+# Tasks that compile an optimiser or ray casts per update (20-30 s each on a 2-core CPU): their
+# contract runs under -m slow; tests/test_hybrid.py keeps a cheap vmap check of the sequence
+# in the default suite, tests/test_mpc.py the MPC's LQR, python-control and MPPI checks.
+SLOW_CONTRACT = {"mpc_double_integrator", "mppi_pendulum_swingup", "coastal_navigator"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [n if n in COVER and n not in SLOW_CONTRACT else pytest.param(n, marks=pytest.mark.slow) for n in ANALYTIC],
+)
 def test_contract(name):
     check_contract(_load(name))
 

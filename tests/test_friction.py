@@ -106,6 +106,7 @@ def test_static_friction_holds_a_pendulum_and_joint(x64):
     np.testing.assert_array_equal(np.asarray(traj(joint, jc.controllers.open_loop(), zero(), 500, 1e-3).y), 0.0)
 
 
+@pytest.mark.slow
 def test_zero_friction_is_the_frictionless_plant_bit_for_bit():
     ref = jc.signals.step(1.0)
     ctrl = jc.controllers.pid(kp=10.0, ki=2.0, kd=3.0)

@@ -18,6 +18,7 @@ def msd():
     return system, ref, jc.default_params(system, ref)
 
 
+@pytest.mark.slow
 def test_vmap_equals_loop():
     plant = jc.plants.mass_spring_damper(m=1.0, b=2.0, k=4.0)
     system = jc.closed_loop(plant, jc.controllers.pd(kp=10.0, kd=3.0))
@@ -62,6 +63,7 @@ def test_new_gains_do_not_retrace(msd):
     assert len(traces) == 2
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_differences(x64, msd):
     system, ref, _ = msd
     params = jc.default_params(system, ref)
@@ -79,6 +81,7 @@ def test_gradient_matches_finite_differences(x64, msd):
     assert np.all(np.isfinite(np.asarray(grad)))
 
 
+@pytest.mark.slow
 def test_gradient_through_saturation_is_finite():
     plant = jc.plants.double_integrator(1.0)
     system = jc.closed_loop(plant, jc.controllers.pd(kp=5.0, kd=1.0, u_min=-1.0, u_max=1.0))
@@ -93,6 +96,7 @@ def test_gradient_through_saturation_is_finite():
     assert np.isfinite(float(g))
 
 
+@pytest.mark.slow
 def test_float64_matches_float32():
     task = tasks.load("joint_vertical_pid")
     m32 = task.run().metrics
@@ -171,6 +175,7 @@ def test_unstable_loop_stays_finite(guard, a):
         assert np.all(np.isfinite(np.asarray(m[k]))), k
 
 
+@pytest.mark.slow
 def test_sample_guard_gives_the_step_guard_numbers_where_it_does_not_trip(msd):
     """guard="sample" (the sweep's) drops the per-step check: the same metrics, bit for bit, for
     every point that stays within the guard; the same stable flag everywhere."""
@@ -237,6 +242,7 @@ def test_setpoint_weights_and_derivative_kick():
     assert first_u(derivative_filter=0.01) == pytest.approx(2.0 + 0.5 / (0.01 + 1e-3))
 
 
+@pytest.mark.slow
 def test_clamping_anti_windup_reduces_overshoot():
     plant = jc.plants.first_order(a=-1.0, b=1.0)
     ref = jc.signals.step(1.0)
@@ -326,6 +332,7 @@ def test_vmapped_siso_loop_keeps_one_shape(make):
         pytest.param({"derivative_filter": 0.0, "u_max": 3.0, "anti_windup": "clamp"}, marks=pytest.mark.slow),
     ],
 )
+@pytest.mark.slow
 def test_known_and_traced_parameters_give_the_same_rollout(options, x64):
     """Params known at trace time (closed over, as the sweep passes its unswept ones) take the
     shorter path of the PID and the loop; traced params take the general one: the same numbers.
@@ -354,6 +361,7 @@ def test_known_and_traced_parameters_give_the_same_rollout(options, x64):
 
 
 @pytest.mark.parametrize("reference", ["step", pytest.param("ramp", marks=pytest.mark.slow)])
+@pytest.mark.slow
 def test_metrics_read_as_rows_equal_the_stacked_form(x64, msd, monkeypatch, reference):
     """Up to ``ROWS_MAX`` samples the finalize reads the record as rows (elementwise work XLA
     fuses), more as one stacked array: one computation written once, so in float64 the two
@@ -382,6 +390,7 @@ def test_metrics_read_as_rows_equal_the_stacked_form(x64, msd, monkeypatch, refe
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12, err_msg=k)
 
 
+@pytest.mark.slow
 def test_rows_and_stacked_forms_agree_on_several_channels(x64, monkeypatch):
     """Two channels, a reference that steps late and one that ramps, read from short recorded
     responses (16 samples: rows) and as stacked arrays."""

@@ -78,7 +78,7 @@ def recompiled(name, payload_mass, payload_com=(0.0, 0.0, 0.0), radius=0.04):
 
 
 # ------------------------------------------------------------------------------ rollouts vs C
-@pytest.mark.parametrize("dt, substeps", [(0.001, 1), (0.002, 2)])
+@pytest.mark.parametrize("dt, substeps", [(0.001, 1), pytest.param(0.002, 2, marks=pytest.mark.slow)])
 def test_arm2_joint_pid_matches_c_mujoco(x64m, dt, substeps):
     task = tasks.load("arm2_pid", [f"sim.dt={dt}", "sim.horizon=1.0"])
     assert task.steps * dt == pytest.approx(1.0)
@@ -194,6 +194,7 @@ def arm2_pd_batch(x64m):
     return system, params, ref, run
 
 
+@pytest.mark.slow
 def test_batched_payload_rollouts_equal_recompiled(arm2_pd_batch):
     system, params, ref, run = arm2_pd_batch
     masses = np.array([0.0, 0.5, 2.0])
@@ -251,6 +252,7 @@ def test_physical_params_equal_edited_c_model(arm2_pd_batch):
         np.testing.assert_allclose(np.asarray(traj.y[i]), ys, atol=1e-9, rtol=0)
 
 
+@pytest.mark.slow
 def test_frictionloss_rows_match_c(x64m):
     """Dry friction (a constraint row per joint) as a params leaf, gravity off."""
     plant = P.mjx_arm("arm1", frictionloss=0.3, gravity=[0.0, 0.0, 0.0], x0=[0.0, 0.0])
@@ -310,6 +312,7 @@ def arm2_tracking(x64m):
     return plant, out
 
 
+@pytest.mark.slow
 def test_computed_torque_tracks_far_better_than_pd(arm2_tracking):
     _, m = arm2_tracking
     ise_pd, ise_ct = np.asarray(m["pd"]["ise"]), np.asarray(m["computed_torque"]["ise"])
@@ -317,6 +320,7 @@ def test_computed_torque_tracks_far_better_than_pd(arm2_tracking):
     assert ise_ct[0] < 1e-5
 
 
+@pytest.mark.slow
 def test_computed_torque_degrades_gracefully_with_payload(arm2_tracking):
     _, m = arm2_tracking
     ise_pd, ise_ct = np.asarray(m["pd"]["ise"]), np.asarray(m["computed_torque"]["ise"])
@@ -397,6 +401,7 @@ def test_rollout_gradient_matches_finite_differences(x64m):
     np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_osc_velocity_saturation_arm2(x64m):
     """Planar OSC on the x-z tip position: a far target is reached at no more than vmax."""
     plant = P.mjx_arm("arm2", outputs=("site_x", "site_z", "qpos", "qvel"), x0=[0.3, 0.6, 0.0, 0.0])

@@ -446,6 +446,7 @@ def builtin_runs():
     return out
 
 
+@pytest.mark.slow
 def test_builtin_tasks_show_effect_and_cure(builtin_runs):
     m = builtin_runs
     err = {n: float(v["r"][-1] - v["y"][-1]) for n, v in m.items()}

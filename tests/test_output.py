@@ -33,6 +33,7 @@ def _json_out(capsys, argv, code=0):
     return out, cap.err
 
 
+@pytest.mark.slow
 def test_mjx_simulate_json_is_only_json_in_a_fresh_process():
     """mujoco.mjx prints "Failed to import warp" when it is first imported: not on stdout."""
     r = subprocess.run(

@@ -69,7 +69,10 @@ sys.exit(cli.main(sys.argv[1:]))
 
 # Each runner with each signal; SIGINT on a sweep in the default run (a child process costs
 # ~15 s), the other three under -m slow.
-SWEEP_SIGNALS = [(signal.SIGINT, 130), pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow)]
+SWEEP_SIGNALS = [
+    pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
+    pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),
+]
 TUNE_SIGNALS = [
     pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
     pytest.param(signal.SIGTERM, 143, marks=pytest.mark.slow),
@@ -162,6 +165,7 @@ def test_tuning_stops_after_a_chunk_and_resumes(task_file, straight, tmp_path, s
     assert a["best"] == b["best"] and a["loss"] == b["loss"] and a["history"] == b["history"]
 
 
+@pytest.mark.slow
 def test_no_temporary_files_left(straight):
     left = [p for p in straight.rglob("*") if p.name.endswith(".tmp") or ".tmp." in p.name]
     assert not left, left

@@ -277,6 +277,7 @@ def _polys_jw(c):
     return re[::-1], im[::-1]
 
 
+@pytest.mark.slow
 def test_gain_sweep_finds_both_stable_intervals(tmp_path):
     """G(s) = (s^2 + 0.8 s + 16) / ((s + 1)^3 (s/40 + 1)^2) under P control: stable for K in (0, K1) U (K2, K3).
 
@@ -426,6 +427,7 @@ print("RESULT" + json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_four_cpu_devices_give_the_data_of_one(tmp_path):
     """Sharding the batch over 4 CPU devices: bit for bit the data of one device with the same
     per-device batch; to float rounding with the same chunk on one device (a different batch
@@ -447,6 +449,7 @@ def test_four_cpu_devices_give_the_data_of_one(tmp_path):
             assert r["rel"] < 2e-6, (v, r)
 
 
+@pytest.mark.slow
 def test_divergent_points_never_reach_reductions_or_plots(tmp_path):
     """Scenario axes where some plants blow up: reduced metrics stay finite wherever defined."""
     task = _cheap(tmp_path)
@@ -501,6 +504,7 @@ def test_reduce_scenarios_masked_mean_and_max():
     assert np.isnan(float(none["ise"])) and float(none["stable_fraction"]) == 0.0
 
 
+@pytest.mark.slow
 def test_cli_sweep_plot_refuse_force_and_delay_facets(tmp_path, capsys):
     """PI on a dead-time plant over kp x ki x delay (max_delay sized from the axis), via the CLI."""
     from jaxctrl.cli import main
@@ -565,6 +569,7 @@ values = [0.2, 1.0]
     assert json.loads((out / "summary.json").read_text())["chunks"]["skipped"] == 0
 
 
+@pytest.mark.slow
 def test_sampled_sweep_dataset(tmp_path):
     task = _cheap(tmp_path)
     axes = [{"path": "controller.kp", "lin": [-6.0, 8.0]}, {"path": "controller.ki", "log": [0.1, 4.0]}]
@@ -586,6 +591,7 @@ def test_sampled_sweep_dataset(tmp_path):
     assert stability_map(ds, path=tmp_path / "samples.png").is_file()
 
 
+@pytest.mark.slow
 def test_unswept_parameters_compiled_in_give_the_same_data(tmp_path, monkeypatch):
     """Small unswept leaves are compile-time constants (XLA folds them); the data equal a run
     that passes every leaf as an argument, to float32 rounding."""
@@ -604,6 +610,7 @@ def test_unswept_parameters_compiled_in_give_the_same_data(tmp_path, monkeypatch
         np.testing.assert_allclose(folded[v].values, passed[v].values, rtol=1e-5, atol=1e-6, equal_nan=True)
 
 
+@pytest.mark.slow
 def test_multi_output_loop_has_a_channel_dimension(tmp_path):
     """Two decoupled channels x_i' = -a_i x_i + u_i under PI: channel 0 is stable iff kp[0] > -1."""
     text = """
@@ -707,6 +714,7 @@ def test_bench_quick_runs_and_agrees(tmp_path):
     assert all(r["point_steps_per_s"] > 0 for r in res["results"])
 
 
+@pytest.mark.slow
 def test_pinned_host_outputs_give_the_same_data(tmp_path, monkeypatch):
     """Chunk results written to pinned host memory (the accelerator path, forced here on the
     CPU) are the data of the default path, over several chunks."""
@@ -782,6 +790,7 @@ print("RESULT", n, jax.local_device_count(), use_cpu_cores(2))
 """
 
 
+@pytest.mark.slow
 def test_use_cpu_cores_before_jax_starts_and_not_after(tmp_path):
     """CPU cores become JAX devices in a fresh process; once JAX runs, or when XLA_FLAGS already
     chooses a count, nothing changes."""
@@ -795,6 +804,7 @@ def test_use_cpu_cores_before_jax_starts_and_not_after(tmp_path):
     assert run({"XLA_FLAGS": "--xla_force_host_platform_device_count=2"}, 3) == ["None", "2", "None"]
 
 
+@pytest.mark.slow
 def test_cli_cpu_devices_shards_over_cores(tmp_path):
     """`jaxctrl sweep --cpu-devices 2` runs on two CPU devices; the data are those of one."""
     task_file = tmp_path / "cheap.toml"
@@ -875,6 +885,7 @@ def test_chunk_plan_caps(tmp_path, platform, n1, n2, out_bytes, ndev, chunks, sp
     assert layout.n_chunks == chunks, plan
 
 
+@pytest.mark.slow
 def test_one_chunk_result_is_adopted_writable_and_equal(tmp_path):
     """An in-memory sweep of one chunk hands its host arrays over (no copy) as writable
     arrays, with the data of the same sweep in several chunks."""

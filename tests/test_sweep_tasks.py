@@ -22,6 +22,7 @@ def test_velocity_joint_1hz_is_stable_for_kp_below_two():
     np.testing.assert_allclose(np.abs(ss[ok]), 1.0 / kp[ok], rtol=0.02)
 
 
+@pytest.mark.slow
 def test_pi_dead_time_faceted_over_delay():
     task = tasks.load("sweep_pi_dead_time")
     axes = [
@@ -43,6 +44,7 @@ def test_pi_dead_time_faceted_over_delay():
     )
 
 
+@pytest.mark.slow
 def test_joint_robust_takes_the_worst_case_over_scenarios():
     task = tasks.load("sweep_joint_robust")
     axes = [

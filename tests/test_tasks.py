@@ -30,7 +30,13 @@ CORE_TASKS = [
 ]
 
 
-@pytest.mark.parametrize("name", CORE_TASKS)
+# The default suite runs a few; tests/test_task_claims.py (slow) simulates every task's claims.
+DEFAULT_TASKS = {"arm_box_torque_p", "joint_vertical_pid", "msd_pd_critical", "wall_follower"}
+
+
+@pytest.mark.parametrize(
+    "name", [n if n in DEFAULT_TASKS else pytest.param(n, marks=pytest.mark.slow) for n in CORE_TASKS]
+)
 def test_builtin_task_runs(name):
     task = tasks.load(name)
     assert task.description

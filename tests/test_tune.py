@@ -28,7 +28,13 @@ def _central(f, x, h):
     return g
 
 
-@pytest.mark.parametrize("terms", [{"ise": 1.0, "itae": 0.5}, {"iae": 1.0, "overshoot": 0.02, "settling_time": 0.5}])
+@pytest.mark.parametrize(
+    "terms",
+    [
+        {"ise": 1.0, "itae": 0.5},
+        pytest.param({"iae": 1.0, "overshoot": 0.02, "settling_time": 0.5}, marks=pytest.mark.slow),
+    ],
+)
 def test_gradient_matches_central_differences(x64, terms):
     system, ref, params = _msd_pid()
     loss = jc.tuning.rollout_loss(system, ref, 600, 2e-3, terms=terms)
@@ -89,6 +95,7 @@ def test_tuning_reaches_the_dense_grid_optimum(fopdt_iae):
     assert res.history["loss"].shape == (1, 100) and np.all(np.isfinite(res.history["grad_norm"]))
 
 
+@pytest.mark.slow
 def test_multistart_equals_separate_runs(fopdt_iae):
     system, ref, params, loss = fopdt_iae
     paths = ["controller.kp", "controller.ki"]
@@ -106,6 +113,7 @@ def test_multistart_equals_separate_runs(fopdt_iae):
     assert multi.best_start == int(np.argmin(multi.starts["best_loss"]))
 
 
+@pytest.mark.slow
 def test_unstable_start_never_gives_nan():
     """P control of 1 / (s + 1)^3 (ultimate gain 8) started at kp = 30: the loop blows up, the
     guard freezes it, and tuning walks back into the stable region without a NaN."""
@@ -212,6 +220,7 @@ def test_scenarios_and_reductions():
     assert table["plant.m"].shape == (6,) and sorted(set(table["plant.b"].tolist())) == [1.0, 2.0]
 
 
+@pytest.mark.slow
 def test_smooth_terms_track_the_exact_metrics(x64):
     """Smooth overshoot and settling time (the loss's) against the exact step metrics of the same
     trajectory: an underdamped loop with about 30 % overshoot."""
@@ -340,6 +349,7 @@ def test_mjx_arm_tuning_gradient_matches_central_differences(x64):
     np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_migo_reaches_the_most_integral_gain_under_ms():
     """tune_migo_pi (maximise ki subject to Ms <= 1.4) against a dense kp grid of the largest ki
     that meets the constraint (bisection on ki per kp, the same Ms on the same frequencies)."""

@@ -84,6 +84,7 @@ def test_dead_time_ultimate_gain_simulation_vs_frequency_domain():
     assert sim.period == pytest.approx(fd.period, rel=0.01)
 
 
+@pytest.mark.slow
 def test_nonlinear_pendulum_ultimate_gain_vs_exact_discretisation():
     # Non-linear pendulum, P control sampled at h = 50 ms: the sweep simulates the non-linear
     # plant; the reference is the exact ZOH discretisation of its linearisation at 0.5 rad.

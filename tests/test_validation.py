@@ -494,6 +494,7 @@ def test_arm_scalar_reference_and_gains_load(tmp_path):
     np.testing.assert_array_equal(u_s, u_v)
 
 
+@pytest.mark.slow
 def test_pid_on_an_arm_loads_as_the_pid_per_joint(tmp_path):
     gains = {"kp": 60.0, "ki": 20.0, "kd": 6.0}
     as_pid = tasks.load(_arm(tmp_path, {"kind": "pid", **gains}))
