@@ -87,12 +87,22 @@ def _crossing_bound(y, k, dec):
     return DT + h**2 * np.max(np.abs(d2)) / (8 * np.min(np.abs(d1)))
 
 
+DENS = {
+    "zeta0.3": (1.0, 0.6, 1.0),
+    "zeta0.7": (1.0, 1.4, 1.0),
+    "first_order": (2.0, 1.0),
+    "triple_pole": (1.0, 3.0, 3.0, 1.0),
+}
+
+
 @pytest.mark.parametrize(
-    "den",
-    [(1.0, 0.6, 1.0), (1.0, 1.4, 1.0), (2.0, 1.0), (1.0, 3.0, 3.0, 1.0)],
-    ids=["zeta0.3", "zeta0.7", "first_order", "triple_pole"],
+    "den, samples",
+    [
+        pytest.param(d, n, id=f"{n}-{k}", marks=() if (k, n) == ("zeta0.3", 512) else pytest.mark.slow)
+        for n in (64, 512)
+        for k, d in DENS.items()
+    ],
 )
-@pytest.mark.parametrize("samples", [64, 512])
 def test_decimated_within_stated_bound(x64, den, samples):
     """Interpolated rise and settling times against the exact record, within the bound."""
     exact = _rollout(den, BOUND_STEPS, record="both")

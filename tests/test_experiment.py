@@ -121,6 +121,7 @@ def test_task_is_an_experiment_and_its_fingerprint_ignores_labels():
     assert hand.identity()["structure"] == t.identity()["structure"]
 
 
+@pytest.mark.slow
 def test_rollout_loss_of_an_experiment(exp):
     a = rollout_loss(exp, terms={"iae": 1.0})
     b = rollout_loss(exp.system, exp.reference, exp.steps, exp.dt, terms={"iae": 1.0}, params=exp.params)
@@ -148,6 +149,7 @@ def test_experiment_validates(kw, match):
         jc.experiment(system, jc.signals.step(1.0), **kw)
 
 
+@pytest.mark.slow
 def test_analyze_and_zn_take_an_experiment():
     from jaxctrl import analysis
     from jaxctrl.tuning import ultimate_simulation

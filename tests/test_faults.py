@@ -98,6 +98,7 @@ def test_nan_points_never_poison_their_neighbours(poisoned_task):
         _assert_same(_point(both, i), _point(solo, 0))
 
 
+@pytest.mark.slow
 def test_diverging_gains_never_poison_their_neighbours():
     """kp = -50 (diverges, caught by the guard) and kp = -1e30 (overflows to inf in one step)
     between healthy gains on x' = x + u under PI: the healthy points' numbers are those of the
@@ -114,6 +115,7 @@ def test_diverging_gains_never_poison_their_neighbours():
         _assert_same(_point(ds, i), _point(alone, 0), rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_tuning_with_a_start_that_goes_non_finite():
     """Three starts, one at kp = 1e30 (the first rollout overflows): the run completes, its
     best is finite, and the healthy starts' histories are those of a run with a healthy third
