@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -33,6 +31,7 @@ import numpy as np
 
 import jaxctrl as jc
 from jaxctrl import tuning as T
+from jaxctrl.bench import cpu_name
 from jaxctrl.tuning.loss import set_path
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "tuning.md"
@@ -408,15 +407,7 @@ def text_table(rs) -> str:
 
 def machine() -> str:
     """The CPU's model name (``/proc/cpuinfo``, else ``platform``) and JAX's device."""
-    name = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{name}, {os.cpu_count()} cores (JAX {jax.__version__}, device {jax.devices()[0].device_kind})"
+    return f"{cpu_name()} (JAX {jax.__version__}, device {jax.devices()[0].device_kind})"
 
 
 def conditions(results: dict, meta: dict) -> str:

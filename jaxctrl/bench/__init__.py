@@ -20,6 +20,24 @@ from __future__ import annotations
 from jaxctrl.bench._task import KI, PLANT, bench_task
 
 
+def cpu_name() -> str:
+    """This machine's CPU: its model name (``/proc/cpuinfo``, else ``platform``) and core count,
+    what a timing names beside its figure."""
+    import os
+    import platform
+    from pathlib import Path
+
+    name = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                name = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{name}, {os.cpu_count()} cores"
+
+
 def run(
     *,
     batch=2**22,

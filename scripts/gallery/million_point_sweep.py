@@ -14,7 +14,6 @@ time and the throughput on the machine it ran on. ``--quick`` runs a 40 x 40 gri
 from __future__ import annotations
 
 import os
-import platform
 from pathlib import Path
 
 import jax
@@ -24,6 +23,7 @@ from _png import compact
 
 import jaxctrl as jc
 from jaxctrl import tasks
+from jaxctrl.bench import cpu_name
 from jaxctrl.plot import stability_map
 
 
@@ -32,15 +32,7 @@ def machine() -> str:
     dev = jax.devices()[0]
     if dev.platform != "cpu":
         return f"{len(jax.devices())} x {dev.device_kind}"
-    name = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                name = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{name}, {os.cpu_count()} cores"
+    return cpu_name()
 
 
 def main(argv=None) -> list[Path]:
