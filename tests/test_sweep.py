@@ -705,11 +705,13 @@ def test_bench_quick_runs_and_agrees(tmp_path):
 
     res = run(batch=256, steps=1000, repeat=1)
     assert res["ise_check"]["max_rel_diff_ise"] < 1e-4
-    assert [r["name"].split(":")[0] for r in res["results"]] == [
-        "bare lax.scan (inline PID + MSD, RK4, ISE)",
+    assert [r["key"] for r in res["results"]] == [
+        "bare",
         "rollout",
-        "sweep",
-        "sweep",
+        "sweep_all",
+        "sweep_three",
+        "numpy",
+        "python_control",
     ]
     assert all(r["point_steps_per_s"] > 0 for r in res["results"])
 

@@ -1,26 +1,34 @@
 """Sweep throughput against a bare hand-written ``lax.scan``, side by side (``jaxctrl bench``).
 
-Both sides run PID + mass-spring-damper (``m x'' + b x' + k x = u``, RK4 at ``dt``, a unit step,
+Every row runs PID + mass-spring-damper (``m x'' + b x' + k x = u``, RK4 at ``dt``, a unit step,
 ``steps`` steps) over the same ``kp x kd`` grid of ``batch`` points, on the same devices:
 
-* **sweep**: :func:`jaxctrl.sweep` on an in-memory task, ``record="metrics"`` with a small
-  ``metric_samples``: every metric, masking, chunking, sharding and the copy back to the host;
-  again with only ``stable``, ``classification`` and ``ise`` kept (less to copy back).
-* **rollout**: :func:`jaxctrl.rollout` of the task under ``jax.vmap`` keeping the same three
-  variables, without the sweep around it (no chunks, masking, index arithmetic or copy back):
-  the loop's own cost, so the machinery's share is the difference to the sweep rows.
-* **bare**: the same arithmetic written inline (PID law, RK4 of the same vector field, the ISE
-  accumulated), ``jax.vmap`` over the batch and one ``lax.scan`` with the same ``unroll``;
-  nothing else, not even a copy of its result to the host inside the timing.
+* **bare**: the arithmetic written inline (PID law, RK4 of the same vector field, the ISE
+  accumulated), ``jax.vmap`` over the batch and one ``lax.scan``; nothing else, not even a copy
+  of its result to the host inside the timing: the ceiling.
+* **rollout**: :func:`jaxctrl.rollout` of the task under ``jax.vmap`` keeping ``stable``,
+  ``classification`` and ``ise``, without the sweep around it (no chunks, masking, index
+  arithmetic or copy back): the loop's own cost.
+* **sweep, every metric**: :func:`jaxctrl.sweep` of an in-memory task on its default settings
+  (``record="metrics"``, every metric, the sweep's default ``metric_samples``): masking,
+  chunking, sharding and the copy back to the host included, what ``jaxctrl sweep`` runs.
+* **sweep, three variables**: the same with only ``stable``, ``classification`` and ``ise``
+  kept.
+* **peers** (:mod:`jaxctrl.bench.peers`): the same loop in vectorised NumPy and as a Python
+  loop of python-control ``forced_response`` calls, on a subset of the gain sets.
 
-Throughput is closed-loop point-steps per second (``batch * steps / seconds``), compile time
-excluded. The ISE of both sides is compared as a check that they compute the same loop.
+Throughput is closed-loop point-steps per second (``points * steps / seconds``), compile time
+excluded, best of ``repeat`` runs. Every row's ISE is compared with the bare loop's as a check
+that they compute the same loop. Memory is XLA's temporary buffers of the compiled program
+(``memory_analysis``) per point.
 """
 
 from __future__ import annotations
 
 import math
 import time
+
+import numpy as np
 
 from jaxctrl.bench._task import KI, PLANT, bench_task
 
@@ -70,22 +78,58 @@ def _time(fn, repeat):
     return best
 
 
-def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, metric_samples=16, chunk=None):
-    """Run the benchmark; returns a JSON-able dict of results."""
+def _temp_per_point(memory, points):
+    temp = getattr(memory, "temp_size_in_bytes", None)
+    return None if temp is None or not points else temp / points
+
+
+def _ise_check(lib, ise_bare):
+    lib = np.asarray(lib, np.float64).ravel()
+    ok = np.isfinite(lib) & np.isfinite(ise_bare)
+    rel = np.abs(lib[ok] - ise_bare[ok]) / np.maximum(np.abs(ise_bare[ok]), 1e-12)
+    return {"points_compared": int(ok.sum()), "max_rel_diff_ise": float(rel.max()) if rel.size else None}
+
+
+def run(
+    batch=2**22,
+    steps=1000,
+    dt=1e-3,
+    unroll=None,
+    sharded=False,
+    repeat=3,
+    metric_samples=None,
+    chunk=None,
+    peers=True,
+    numpy_batch=2**14,
+    control_sets=200,
+):
+    """Run the benchmark; returns a JSON-able dict of results.
+
+    Args:
+      batch: points (rounded to a power-of-two ``kp x kd`` grid).
+      steps, dt: the rollout.
+      unroll: ``lax.scan`` unroll of every JAX row (default: the sweep's own).
+      sharded: shard the batch over every local device.
+      repeat: timed runs per row, after a first untimed (compiling) call; the best is kept.
+      metric_samples: the sweep's and the rollout row's metric samples (default: the sweep's).
+      chunk: the sweep's chunk size (default: its own plan).
+      peers: also the NumPy and python-control rows, on ``numpy_batch`` and ``control_sets``
+        of the gain sets.
+    """
     import jax
     import jax.numpy as jnp
-    import numpy as np
     from jax.sharding import Mesh, NamedSharding
     from jax.sharding import PartitionSpec as P
 
     from jaxctrl.sweeps import sweep
-    from jaxctrl.sweeps._run import default_unroll, sweep_guard
+    from jaxctrl.sweeps._run import default_unroll, resolve_metric_samples, sweep_guard
     from jaxctrl.sweeps._summary import _device_info, _versions
 
     devices = jax.local_devices() if sharded else jax.local_devices()[:1]
     task = bench_task(steps, dt)
-    if unroll is None:  # the sweep's own default, for both sides
+    if unroll is None:  # the sweep's own default, for every row
         unroll = default_unroll(task, devices)
+    metric_samples = resolve_metric_samples(task, metric_samples)
     guard = sweep_guard(task, metric_samples)  # the sweep's loop, for the rollout row
     axes, n1, n2 = _grid(batch)
     batch = n1 * n2
@@ -103,10 +147,19 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     t0 = time.perf_counter()
     bare_c = bare.lower(kp_d, ki_d, kd_d).compile()
     bare_compile = time.perf_counter() - t0
-    ise_bare = np.asarray(bare_c(kp_d, ki_d, kd_d))[:batch]
+    ise_bare = np.asarray(bare_c(kp_d, ki_d, kd_d), np.float64)[:batch]
     bare_s = _time(lambda: bare_c(kp_d, ki_d, kd_d).block_until_ready(), repeat)
 
-    rows = [{"name": "bare lax.scan (inline PID + MSD, RK4, ISE)", "seconds": bare_s, "compile_s": bare_compile}]
+    rows = [
+        {
+            "name": "bare lax.scan (inline PID + MSD, RK4, ISE)",
+            "key": "bare",
+            "seconds": bare_s,
+            "compile_s": bare_compile,
+            "points": batch,
+            "temp_bytes_per_point": _temp_per_point(_memory(bare_c), batch),
+        }
+    ]
 
     # The library's closed loop alone, under the same vmap: what the sweep machinery adds is
     # the difference to the sweep rows.
@@ -121,12 +174,23 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
     t0 = time.perf_counter()
     loop_c = loop.lower(kp_d, kd_d).compile()
     loop_compile = time.perf_counter() - t0
+    ise_loop = np.asarray(loop_c(kp_d, kd_d)[2])[:batch]
     loop_s = _time(lambda: jax.block_until_ready(loop_c(kp_d, kd_d)), repeat)
     rows.append(
-        {"name": "rollout: jc.rollout under vmap, stable/cls/ise", "seconds": loop_s, "compile_s": loop_compile}
+        {
+            "name": "rollout: jc.rollout under vmap, stable/cls/ise",
+            "key": "rollout",
+            "seconds": loop_s,
+            "compile_s": loop_compile,
+            "points": batch,
+            "temp_bytes_per_point": _temp_per_point(_memory(loop_c), batch),
+            "ise_check": _ise_check(ise_loop, ise_bare),
+        }
     )
-    check = None
-    for label, variables in (("sweep: every metric", None), ("sweep: stable, classification, ise", ["ise"])):
+    for label, key, variables in (
+        ("sweep: every metric (default)", "sweep_all", None),
+        ("sweep: stable, classification, ise", "sweep_three", ["ise"]),
+    ):
 
         def run_sweep(variables=variables):
             return sweep(
@@ -145,29 +209,54 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
         # a script that sweeps in a loop.
         ds = run_sweep()
         compile_s = ds.attrs["run"]["compile_s"]
-        if check is None:
-            lib = np.asarray(ds["ise"].values, np.float64).ravel()
-            ok = np.isfinite(lib)
-            rel = np.abs(lib[ok] - ise_bare[ok]) / np.maximum(np.abs(ise_bare[ok]), 1e-12)
-            check = {"points_compared": int(ok.sum()), "max_rel_diff_ise": float(rel.max()) if rel.size else None}
+        check = _ise_check(ds["ise"].values, ise_bare)
         del ds
         best = None
         for _ in range(repeat):
             r = run_sweep().attrs["run"]
             if best is None or r["run_s"] < best["run_s"]:
                 best = r
+        chunk_points = best["chunking"]["chunk_points"]
         rows.append(
             {
                 "name": label,
+                "key": key,
                 "seconds": best["run_s"],
                 "compile_s": compile_s,
+                "points": batch,
                 "compiled": best["compiled"],
-                "chunk_points": best["chunking"]["chunk_points"],
+                "chunk_points": chunk_points,
                 "n_chunks": best["n_chunks"],
+                "temp_bytes_per_point": None
+                if best.get("temp_bytes") is None
+                else best["temp_bytes"] / (chunk_points * len(devices)),
+                "ise_check": check,
             }
         )
+    if peers:
+        from jaxctrl.bench import peers as peers_bench
+
+        kp_h = np.asarray(kp_d)[:batch]
+        kd_h = np.asarray(kd_d)[:batch]
+        pr = peers_bench.run(
+            kp_h, kd_h, ise_bare, steps=steps, dt=dt, numpy_batch=numpy_batch, sets=control_sets, repeat=repeat
+        )
+        for key in ("numpy", "python_control"):
+            if pr.get(key) is not None:
+                row = pr[key]
+                rows.append(
+                    {
+                        "name": row["name"],
+                        "key": key,
+                        "seconds": row["seconds"],
+                        "points": row["points"],
+                        "peer": True,
+                        "ise_check": {"points_compared": row["points"], "max_rel_diff_ise": row["ise_max_rel_diff"]},
+                        **{k: row[k] for k in ("dtype", "version") if k in row},
+                    }
+                )
     for row in rows:
-        row["point_steps_per_s"] = batch * steps / row["seconds"]
+        row["point_steps_per_s"] = row["points"] * steps / row["seconds"]
         row["ratio_to_bare"] = row["point_steps_per_s"] / rows[0]["point_steps_per_s"]
     return {
         "config": {
@@ -185,10 +274,32 @@ def run(batch=2**22, steps=1000, dt=1e-3, unroll=None, sharded=False, repeat=3, 
             "ki": KI,
         },
         "device": _device_info(devices),
-        "versions": _versions(),
+        "versions": _versions(("jaxctrl", "jax", "jaxlib", "numpy", "xarray", "zarr", "scipy", "control", "mujoco")),
         "results": rows,
-        "ise_check": check,
+        "ise_check": next((r["ise_check"] for r in rows if r["key"] == "sweep_all"), None),
     }
+
+
+def _memory(compiled):
+    try:
+        return compiled.memory_analysis()
+    except Exception:  # noqa: BLE001 - not every backend reports it
+        return None
+
+
+def throughput_vs_batch(batches, steps=1000, dt=1e-3, unroll=None, repeat=2, metric_samples=None):
+    """Point-steps/s of the bare loop, the rollout row and the default sweep at each batch size
+    (``jaxctrl bench --plot``): ``{"batches": [...], "rows": {key: [point-steps/s, ...]}}``."""
+    out = {"batches": [], "rows": {"bare": [], "rollout": [], "sweep_all": []}}
+    for b in batches:
+        res = run(
+            batch=b, steps=steps, dt=dt, unroll=unroll, repeat=repeat, metric_samples=metric_samples, peers=False
+        )
+        out["batches"].append(res["config"]["batch"])
+        by = {r["key"]: r["point_steps_per_s"] for r in res["results"]}
+        for k in out["rows"]:
+            out["rows"][k].append(by.get(k))
+    return out
 
 
 def table(res) -> str:
@@ -197,14 +308,15 @@ def table(res) -> str:
     lines = [
         f"device: {d['kind']} ({d['platform']}) x {d['local_devices']}; batch {c['batch']:,}, {c['steps']} steps, "
         f"unroll {c['unroll']}, guard {c['guard']}, metric_samples {c['metric_samples']}, {c['dtype']}",
-        f"{'':44s} {'seconds':>9s} {'point-steps/s':>14s} {'vs bare':>8s}",
+        f"{'':46s} {'points':>9s} {'seconds':>9s} {'point-steps/s':>14s} {'vs bare':>8s} {'B/point':>8s}"
+        f" {'ISE diff':>8s}",
     ]
     for r in res["results"]:
-        lines.append(f"{r['name']:44s} {r['seconds']:9.3f} {r['point_steps_per_s']:14.3e} {r['ratio_to_bare']:8.2f}")
-    chk = res["ise_check"]
-    if chk and chk["max_rel_diff_ise"] is not None:
+        mem = r.get("temp_bytes_per_point")
+        chk = (r.get("ise_check") or {}).get("max_rel_diff_ise")
         lines.append(
-            f"ISE sweep vs bare: max relative difference {chk['max_rel_diff_ise']:.2e}"
-            f" over {chk['points_compared']} points"
+            f"{r['name'][:46]:46s} {r['points']:9,d} {r['seconds']:9.3f} {r['point_steps_per_s']:14.3e}"
+            f" {r['ratio_to_bare']:8.2g} {'' if mem is None else f'{mem:.0f}':>8s}"
+            f" {'' if chk is None else f'{chk:.1e}':>8s}"
         )
     return "\n".join(lines)

@@ -143,6 +143,14 @@ def reduce_scenarios(m: dict, counts: tuple[int, ...], ops: tuple[str, ...]) -> 
     return out
 
 
+def resolve_metric_samples(task, explicit: int | None = None) -> int:
+    """The metric samples a sweep of ``task`` reads: ``explicit`` (``metric_samples=`` or
+    ``[sweep] metric_samples``), else the task's ``[sim] metric_samples``, else the task's own
+    count capped at :data:`DEFAULT_METRIC_SAMPLES`."""
+    explicit = explicit or task.config.get("sim", {}).get("metric_samples")
+    return int(explicit or min(task.metric_samples or DEFAULT_METRIC_SAMPLES, DEFAULT_METRIC_SAMPLES))
+
+
 SAMPLE_GUARD_MIN_BLOCK = 32  # physics steps per sample block (see sweep_guard)
 
 
@@ -593,8 +601,7 @@ def sweep(
     if nproc > 1 and out is None:
         raise SweepError(f"{spec.where}: a multi-process sweep needs out=DIR (each process writes its chunks there)")
     devices = list(devices) if devices is not None else jax.local_devices()
-    explicit_ms = spec.metric_samples or task.config.get("sim", {}).get("metric_samples")
-    ms = int(explicit_ms or min(task.metric_samples or DEFAULT_METRIC_SAMPLES, DEFAULT_METRIC_SAMPLES))
+    ms = resolve_metric_samples(task, spec.metric_samples)
     unroll_ = int(spec.unroll) if spec.unroll else default_unroll(task, devices)
     fdtype = np.dtype(jnp.result_type(float))
     fp, ident = fingerprint(task, spec, ms, fdtype)
@@ -730,6 +737,8 @@ def sweep(
         "wall_s": time.perf_counter() - t_start,
         "run_s": run_s,
         "compile_s": runner.compile_s,
+        # XLA's temporary buffers of the chunk program (None where the backend does not say).
+        "temp_bytes": getattr(runner.memory, "temp_size_in_bytes", None),
         # "reused": the chunk function came from an earlier sweep of this task in this process.
         "compiled": "compiled" if runner.compiles else ("reused" if runner.compiled is not None else "none"),
         "points_computed": computed,
