@@ -31,7 +31,9 @@ def test_python_control_peer_matches_the_bare_loop():
     pytest.importorskip("control")
     kp, kd = np.float32([5.0, 60.0]), np.float32([1.0, 12.0])
     ref = _bare_ise(kp, kd, 400)
-    got = [peers.python_control_ise(float(a), bench.KI, float(c), steps=400, dt=1e-3) for a, c in zip(kp, kd)]
+    got = [
+        peers.python_control_ise(float(a), bench.KI, float(c), steps=400, dt=1e-3) for a, c in zip(kp, kd, strict=True)
+    ]
     np.testing.assert_allclose(got, ref, rtol=1e-4)
 
 
