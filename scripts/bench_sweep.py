@@ -1,7 +1,7 @@
 """Sweep throughput against a bare hand-written lax.scan (the same code as `jaxctrl bench`).
 
     python scripts/bench_sweep.py --quick                 # CPU check, 2^14 points
-    python scripts/bench_sweep.py --batch 4194304 --json bench.json --sharded   # on a GPU host
+    python scripts/bench_sweep.py --batch 4194304 --json bench.json   # on a GPU host
 """
 
 import sys

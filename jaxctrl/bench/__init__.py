@@ -87,7 +87,7 @@ def run(
     batch=2**22,
     steps=1000,
     unroll=None,
-    sharded=False,
+    sharded=True,
     repeat=3,
     metric_samples=None,
     chunk=None,

@@ -95,7 +95,7 @@ def run(
     steps=1000,
     dt=1e-3,
     unroll=None,
-    sharded=False,
+    sharded=True,
     repeat=3,
     metric_samples=None,
     chunk=None,
@@ -109,7 +109,7 @@ def run(
       batch: points (rounded to a power-of-two ``kp x kd`` grid).
       steps, dt: the rollout.
       unroll: ``lax.scan`` unroll of every JAX row (default: the sweep's own).
-      sharded: shard the batch over every local device.
+      sharded: shard the batch over every local device (what a sweep does; else the first only).
       repeat: timed runs per row, after a first untimed (compiling) call; the best is kept.
       metric_samples: the sweep's and the rollout row's metric samples (default: the sweep's).
       chunk: the sweep's chunk size (default: its own plan).

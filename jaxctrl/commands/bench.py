@@ -18,6 +18,14 @@ def cmd_bench(args) -> int:
     from jaxctrl.sweeps._summary import jsonable
 
     quick = args.quick
+    if args.cpu_devices != "1":  # before JAX's first computation, as `jaxctrl sweep` does
+        from jaxctrl.sweeps import use_cpu_cores
+
+        try:
+            use_cpu_cores(None if args.cpu_devices == "auto" else int(args.cpu_devices))
+        except ValueError:
+            print(f"error: --cpu-devices {args.cpu_devices!r}: expected a count >= 1 or auto", file=sys.stderr)
+            return 2
     mjx_cfg = arm_bench.QUICK if quick else arm_bench.DEFAULT
     to_stdout = args.json == "-"
 
@@ -29,7 +37,7 @@ def cmd_bench(args) -> int:
         batch=args.batch or (2**14 if quick else 2**22),
         steps=args.steps,
         unroll=args.unroll,
-        sharded=args.sharded,
+        sharded=not args.one_device,
         repeat=2 if quick and args.repeat is None else (args.repeat or 3),
         metric_samples=args.metric_samples,
         chunk=args.chunk,
@@ -83,7 +91,17 @@ def add_arguments(p):
 
     add_json_argument(p, "the results (with versions, device, date, summary and targets)")
     p.add_argument("--plot", metavar="FILE", help="also throughput vs batch size as a PNG")
-    p.add_argument("--sharded", action="store_true", help="shard the batch over every local device")
+    p.add_argument(
+        "--one-device",
+        action="store_true",
+        help="run the sweep rows on the first device only (default: every local device, as a sweep does)",
+    )
+    p.add_argument(
+        "--cpu-devices",
+        default="auto",
+        metavar="N",
+        help="CPU cores as JAX devices, as `jaxctrl sweep` makes them (default auto: every available core)",
+    )
     p.add_argument("--batch", type=int, help="points (rounded to a power-of-two grid; default 2^22, 2^14 with --quick)")
     p.add_argument("--steps", type=int, default=1000, help="physics steps per rollout (default 1000)")
     p.add_argument("--unroll", type=int, help="lax.scan unroll of every JAX row (default: the sweep's own)")
