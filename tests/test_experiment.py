@@ -73,10 +73,13 @@ def test_sweep_of_a_hand_built_system_at_a_nested_leaf(exp):
         progress=False,
     )
     assert ds.ise.dims == ("controller.inner.kp", "controller.gain")
+    samples = ds.attrs["jaxctrl_sweep"]["metric_samples"]
+    # One compiled single run, the point's params its argument.
+    single = jax.jit(lambda p: exp.run(p, metric_samples=samples).metrics["ise"])
     for i, kp in enumerate(kps):
         for j, g in enumerate(gains):
             p = exp.set(exp.set(exp.params, "controller.inner.kp", kp), "controller.gain", g)
-            want = float(exp.run(p, metric_samples=ds.attrs["jaxctrl_sweep"]["metric_samples"]).metrics["ise"])
+            want = float(single(p))
             assert float(ds.ise[i, j]) == pytest.approx(want, rel=1e-5)
     man = ds.attrs["jaxctrl_sweep"]
     assert man["task"] == "scaled_pid" and man["task_path"] is None

@@ -291,31 +291,38 @@ PAYLOADS = np.array([0.0, 0.1, 0.25, 0.5, 1.0])
 @pytest.fixture(scope="module")
 def arm2_tracking(x64m):
     """arm2 over a minimum-jerk trajectory that ends in a 1 s hold, for several controllers,
-    each vmapped over the plant payload (the controllers' models assume none)."""
+    each vmapped over the plant payload (the controllers' models assume none): the plant and a
+    function of a controller's name and the payloads giving the rollouts' metrics, each
+    (controller, payloads) compiled and run once, when a test first asks for it."""
     plant = P.mjx_arm("arm2", x0=[-1.2, 0.3, 0.0, 0.0])
     ref = T.minimum_jerk(*TRAJ)
     ctrls = {
-        "pd": MB.joint_pid(plant, kp=[150.0, 25.0], kd=[15.0, 2.5]),
-        "pd_gravity": MB.pd_gravity(plant, kp=[150.0, 25.0], kd=[15.0, 2.5]),
-        "computed_torque": MB.computed_torque(plant, kp=400.0, kd=40.0),
+        "pd": lambda: MB.joint_pid(plant, kp=[150.0, 25.0], kd=[15.0, 2.5]),
+        "pd_gravity": lambda: MB.pd_gravity(plant, kp=[150.0, 25.0], kd=[15.0, 2.5]),
+        "computed_torque": lambda: MB.computed_torque(plant, kp=400.0, kd=40.0),
     }
-    out = {}
-    for name, ctrl in ctrls.items():
-        system = jc.closed_loop(plant, ctrl)
-        params = jc.default_params(system, ref)
+    done = {}
 
-        def run(pm, system=system, params=params):
-            p = {**params, "plant": {**params["plant"], "payload_mass": pm}}
-            return jc.rollout(system, p, ref, 3000, 1e-3).metrics
+    def metrics(name, payloads=PAYLOADS):
+        key = (name, tuple(float(pm) for pm in payloads))
+        if key not in done:
+            system = jc.closed_loop(plant, ctrls[name]())
+            params = jc.default_params(system, ref)
 
-        out[name] = jax.jit(jax.vmap(run))(jnp.asarray(PAYLOADS))
-    return plant, out
+            def run(pm):
+                p = {**params, "plant": {**params["plant"], "payload_mass": pm}}
+                return jc.rollout(system, p, ref, 3000, 1e-3).metrics
+
+            done[key] = jax.jit(jax.vmap(run))(jnp.asarray(payloads))
+        return done[key]
+
+    return plant, metrics
 
 
 @pytest.mark.slow
 def test_computed_torque_tracks_far_better_than_pd(arm2_tracking):
     _, m = arm2_tracking
-    ise_pd, ise_ct = np.asarray(m["pd"]["ise"]), np.asarray(m["computed_torque"]["ise"])
+    ise_pd, ise_ct = np.asarray(m("pd")["ise"]), np.asarray(m("computed_torque")["ise"])
     assert ise_ct[0] * 10 <= ise_pd[0]  # exact model: at least 10x lower (measured ~1e5x)
     assert ise_ct[0] < 1e-5
 
@@ -323,8 +330,8 @@ def test_computed_torque_tracks_far_better_than_pd(arm2_tracking):
 @pytest.mark.slow
 def test_computed_torque_degrades_gracefully_with_payload(arm2_tracking):
     _, m = arm2_tracking
-    ise_pd, ise_ct = np.asarray(m["pd"]["ise"]), np.asarray(m["computed_torque"]["ise"])
-    assert np.asarray(m["computed_torque"]["stable"]).all()
+    ise_pd, ise_ct = np.asarray(m("pd")["ise"]), np.asarray(m("computed_torque")["ise"])
+    assert np.asarray(m("computed_torque")["stable"]).all()
     assert np.all(np.diff(ise_ct) > 0)  # error grows with the unmodelled payload ...
     assert np.all(ise_ct < ise_pd)  # ... and stays below PD's at the same payload (up to 1 kg)
     # ... smoothly: no jump between neighbouring payloads bigger than the payload ratio squared
@@ -333,9 +340,12 @@ def test_computed_torque_degrades_gracefully_with_payload(arm2_tracking):
 
 
 def test_gravity_compensation_removes_pd_offset(arm2_tracking):
+    """PD and PD + gravity at rest after the hold, with no payload and the heaviest one (the
+    default suite compiles only these two controllers, each over those two payloads)."""
     from scipy.optimize import fsolve
 
     plant, m = arm2_tracking
+    ends = PAYLOADS[[0, -1]]
     arm = P.arm_of(plant)
     mj = arm.mj_model
     d = mujoco.MjData(mj)
@@ -347,13 +357,13 @@ def test_gravity_compensation_removes_pd_offset(arm2_tracking):
         return kp * (qd - q) - d.qfrc_bias
 
     q_ss = fsolve(residual, qd, xtol=1e-12)
-    e_pd = np.asarray(m["pd"]["steady_state_error"])[0]
+    e_pd = np.asarray(m("pd", ends)["steady_state_error"])[0]
     np.testing.assert_allclose(e_pd, qd - q_ss, atol=1e-4)
     assert np.abs(e_pd).max() > 0.02  # PD alone has a clear offset
-    e_g = np.asarray(m["pd_gravity"]["steady_state_error"])[0]
+    e_g = np.asarray(m("pd_gravity", ends)["steady_state_error"])[0]
     assert np.abs(e_g).max() < 1e-5  # gone with an exact model
     # With an unmodelled payload the offset returns: kp e = g(q) - g~(q) > 0.
-    assert np.abs(np.asarray(m["pd_gravity"]["steady_state_error"])[-1]).max() > 0.01
+    assert np.abs(np.asarray(m("pd_gravity", ends)["steady_state_error"])[-1]).max() > 0.01
 
 
 def test_no_retrace_for_new_gains(x64m):
