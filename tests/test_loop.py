@@ -120,13 +120,26 @@ def test_control_period_holds_command():
         jc.rollout(task.system, task.params, task.reference, 100, 0.01, control_period=0.015)
 
 
-def test_metrics_match_python_control_step_info_exactly(x64):
-    task = tasks.load("msd_pd_critical", ["controller.kd=100"])
-    res = task.run(record="both")
-    t, y = np.asarray(res.trajectory.t), np.asarray(res.trajectory.y[:, 0])
-    yf = float(res.metrics["steady_state"][0])
+@pytest.fixture(scope="module")
+def critical_msd_record():
+    """msd_pd_critical with kd = 100 in float64, its whole trajectory recorded (run once): the
+    task, the time and output as NumPy arrays, and the metrics."""
+    prev = jax.config.jax_enable_x64
+    jax.config.update("jax_enable_x64", True)
+    try:
+        task = tasks.load("msd_pd_critical", ["controller.kd=100"])
+        res = task.run(record="both")
+        t, y = np.asarray(res.trajectory.t), np.asarray(res.trajectory.y[:, 0])
+        m = jax.tree.map(np.asarray, res.metrics)
+    finally:
+        jax.config.update("jax_enable_x64", prev)
+    return task, t, y, m
+
+
+def test_metrics_match_python_control_step_info_exactly(critical_msd_record):
+    _, t, y, m = critical_msd_record
+    yf = float(m["steady_state"][0])
     info = control.step_info(y, t, final_output=yf)
-    m = res.metrics
     np.testing.assert_allclose(float(m["rise_time"][0]), info["RiseTime"], rtol=1e-9)
     np.testing.assert_allclose(float(m["settling_time"][0]), info["SettlingTime"], rtol=1e-9)
     np.testing.assert_allclose(float(m["overshoot"][0]), info["Overshoot"], rtol=1e-9)
@@ -135,16 +148,20 @@ def test_metrics_match_python_control_step_info_exactly(x64):
     np.testing.assert_allclose(float(m["peak_time"][0]), info["PeakTime"], rtol=1e-9)
     # The final value is the mean over the last 5 % of the horizon.
     np.testing.assert_allclose(yf, y[-len(y) // 20 :].mean(), rtol=1e-12)
-    # Streaming (decimated) metrics agree with the full-trajectory ones to the sample spacing.
-    # 100 samples: the final window spans several sample blocks; 8: it lies in the last block
-    # and the tail (the final-window sums join the loop's carry at different points).
-    for n in (100, 8):
-        ms = task.run(metric_samples=n).metrics
-        dt_s = task.dt * task.steps / n
-        for k in ("rise_time", "settling_time"):
-            assert abs(float(ms[k][0]) - float(m[k][0])) <= dt_s + 1e-12, (n, k)
-        for k in ("overshoot", "iae", "ise", "peak", "steady_state", "steady_state_error"):
-            np.testing.assert_allclose(np.asarray(ms[k]), np.asarray(m[k]), rtol=1e-12, atol=1e-15, err_msg=f"{n} {k}")
+
+
+# 100 samples: the final window spans several sample blocks; 8: it lies in the last block and
+# the tail (the final-window sums join the loop's carry at different points).
+@pytest.mark.parametrize("n", [100, pytest.param(8, marks=pytest.mark.slow)])
+def test_streaming_metrics_match_the_full_record(x64, critical_msd_record, n):
+    """Streaming (decimated) metrics agree with the full-trajectory ones to the sample spacing."""
+    task, _, _, m = critical_msd_record
+    ms = task.run(metric_samples=n).metrics
+    dt_s = task.dt * task.steps / n
+    for k in ("rise_time", "settling_time"):
+        assert abs(float(ms[k][0]) - float(m[k][0])) <= dt_s + 1e-12, (n, k)
+    for k in ("overshoot", "iae", "ise", "peak", "steady_state", "steady_state_error"):
+        np.testing.assert_allclose(np.asarray(ms[k]), np.asarray(m[k]), rtol=1e-12, atol=1e-15, err_msg=f"{n} {k}")
 
 
 def test_integral_metrics(x64):
