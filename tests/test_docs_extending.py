@@ -1,5 +1,11 @@
-"""docs/extending.md runs as written: its Python blocks in order, then its commands."""
+"""docs/extending.md runs as written: its Python blocks in order, then its commands.
 
+The page's ``jaxctrl tune`` command compiles a second tuning run (the CLI's, after the page's
+own ``jc.tune``); it runs under ``-m slow``, and tests/test_tune.py keeps a CLI tune in the
+default suite.
+"""
+
+import contextlib
 import os
 import re
 import sys
@@ -14,9 +20,11 @@ def blocks():
     return re.findall(r"```python\n(.*?)```", PAGE.read_text(), re.S)
 
 
-def test_extending_page_runs(tmp_path, monkeypatch, capsys):
+@contextlib.contextmanager
+def page_run(tmp_path, monkeypatch):
+    """The page's Python blocks run in order in ``tmp_path``; yields their namespace and
+    unregisters the kinds they registered afterwards."""
     from jaxctrl import registry
-    from jaxctrl.cli import main
 
     monkeypatch.chdir(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -24,6 +32,19 @@ def test_extending_page_runs(tmp_path, monkeypatch, capsys):
     try:
         for i, code in enumerate(blocks()):
             exec(compile(code, f"{PAGE.name}[block {i}]", "exec"), ns)
+        yield ns
+    finally:
+        for section, kind in (("plant", "tank"), ("controller", "deadband_pi"), ("element", "pump")):
+            if registry.lookup(section, kind) is not None:
+                registry.unregister(section, kind)
+        sys.modules.pop("tankblocks", None)
+    assert os.getcwd() == str(tmp_path)
+
+
+def test_extending_page_runs(tmp_path, monkeypatch, capsys):
+    from jaxctrl.cli import main
+
+    with page_run(tmp_path, monkeypatch) as ns:
         out = capsys.readouterr().out
         # The level ends near the 1 m set point; the tuned loss is lower than the start's.
         level = float(out.splitlines()[0].split()[1])
@@ -33,15 +54,16 @@ def test_extending_page_runs(tmp_path, monkeypatch, capsys):
         assert ns["task"].params["actuator"]  # the pump's capacity is a parameter
         assert main(["simulate", "tank_pi.toml", "--json"]) == 0
         assert '"ise"' in capsys.readouterr().out
-        assert main(["tune", "tank_pi.toml", "--out", "runs/tank_tuned", "--steps", "3"]) == 0
-        assert (tmp_path / "runs" / "tank_tuned" / "tuned.json").is_file()
         # The short names the page registers work in a task file too.
         text = (tmp_path / "tank_pi.toml").read_text().replace("tankblocks:", "")
         (tmp_path / "short.toml").write_text(text)
         assert main(["simulate", "short.toml"]) == 0
-    finally:
-        for section, kind in (("plant", "tank"), ("controller", "deadband_pi"), ("element", "pump")):
-            if registry.lookup(section, kind) is not None:
-                registry.unregister(section, kind)
-        sys.modules.pop("tankblocks", None)
-    assert os.getcwd() == str(tmp_path)
+
+
+@pytest.mark.slow
+def test_extending_page_tune_command(tmp_path, monkeypatch, capsys):
+    from jaxctrl.cli import main
+
+    with page_run(tmp_path, monkeypatch):
+        assert main(["tune", "tank_pi.toml", "--out", "runs/tank_tuned", "--steps", "3"]) == 0
+        assert (tmp_path / "runs" / "tank_tuned" / "tuned.json").is_file()
