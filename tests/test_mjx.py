@@ -367,6 +367,9 @@ def test_gravity_compensation_removes_pd_offset(arm2_tracking):
 
 
 def test_no_retrace_for_new_gains(x64m):
+    """New gains and payload reuse the compiled rollout. The first run (an exact model) is also
+    the default suite's numeric check of computed torque: the error follows
+    ``e'' + kd e' + kp e = 0``, here critically damped, ``e = e0 (1 + 10 t) exp(-10 t)``."""
     plant = P.mjx_arm("arm1")
     ctrl = MB.computed_torque(plant, kp=100.0, kd=20.0)
     ref = signals.constant([0.3])
@@ -380,6 +383,9 @@ def test_no_retrace_for_new_gains(x64m):
         return jc.rollout(system, p, ref, 50, 1e-3).metrics["ise"]
 
     a = run(params)
+    t = np.arange(50) * 1e-3
+    e = 0.3 * (1 + 10 * t) * np.exp(-10 * t)  # from rest at q = 0
+    np.testing.assert_allclose(float(a), np.sum(e**2) * 1e-3, rtol=1e-2)  # the 1 ms ZOH is well inside 1 %
     pc, pp = params["controller"], params["plant"]
     p2 = {
         **params,
