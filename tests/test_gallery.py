@@ -55,10 +55,15 @@ def test_gallery_has_scripts():
 # Their --quick runs compile MJX programs (a reverse-mode tune, the Panda): about a minute of CPU
 # each, so they run under -m slow with the full runs.
 MJX_QUICK = {"arm7_computed_torque_vs_pd", "robust_payload_tuning"}
+# The costliest analytic --quick runs (an ultimate-gain search and a gradient tune; two swept grids) also
+# run under -m slow; what they call keeps default tests (tests/test_tuning_rules.py,
+# tests/test_tune.py, tests/test_sweep.py's Routh-Hurwitz map).
+HEAVY_QUICK = {"tuning_rules_vs_gradient", "stability_map_routh"}
 
 
 def _quick_params():
-    return [pytest.param(p, marks=pytest.mark.slow) if p.stem in MJX_QUICK else p for p in _scripts()]
+    slow = MJX_QUICK | HEAVY_QUICK
+    return [pytest.param(p, marks=pytest.mark.slow) if p.stem in slow else p for p in _scripts()]
 
 
 @pytest.mark.parametrize("path", _quick_params(), ids=lambda p: p.stem)
