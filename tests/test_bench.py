@@ -61,6 +61,7 @@ def test_summary_and_targets_of_a_small_run():
     for k in ("sweep_all_vs_bare", "sweep_three_vs_bare", "rollout_vs_bare", "vs_numpy", "grad_over_forward"):
         assert s[k] is not None and s[k] > 0, k
     assert s["mjx"] == {} and s["device"] == res["device"]["kind"] and s["date"] == res["date"]
+    assert s["commit"] == res["commit"]
     assert s["versions"]["jax"]
     by = {t["key"]: t for t in res["targets"]}
     assert set(by) == {k for k, *_ in bench.TARGETS["cpu"]}

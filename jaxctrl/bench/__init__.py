@@ -82,6 +82,24 @@ def targets(summary: dict, platform: str) -> list[dict]:
     return out
 
 
+def git_commit() -> str | None:
+    """The commit of the jaxctrl checkout being measured (``None`` outside a git checkout), with
+    ``+dirty`` where tracked files differ from it: what a result file names beside its figures."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        if rev.returncode != 0:
+            return None
+        status = ["git", "status", "--porcelain", "--untracked-files=no"]
+        dirty = subprocess.run(status, cwd=root, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return rev.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "")
+
+
 def run(
     *,
     batch=2**22,
@@ -158,6 +176,7 @@ def run(
         res["versions"] = _versions(("jaxctrl", "jax", "jaxlib", "numpy", "scipy", "control", "mujoco"))
     res["date"] = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     res["cpu"] = cpu_name()
+    res["commit"] = git_commit()
     res["gradient"] = gradient.gradient(batch=gradient_batch, steps=steps, repeat=repeat)
     say("gradient rows done")
     if mjx:
@@ -208,6 +227,7 @@ def summary(res: dict) -> dict:
     }
     out["device"] = (res.get("device") or {}).get("kind")
     out["date"] = res.get("date")
+    out["commit"] = res.get("commit")
     out["versions"] = res.get("versions")
     return out
 
@@ -237,4 +257,4 @@ def table(res: dict) -> str:
     return "\n".join(parts)
 
 
-__all__ = ["KI", "PLANT", "TARGETS", "bench_task", "cpu_name", "run", "summary", "table", "targets"]
+__all__ = ["KI", "PLANT", "TARGETS", "bench_task", "cpu_name", "git_commit", "run", "summary", "table", "targets"]

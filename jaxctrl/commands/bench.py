@@ -70,7 +70,8 @@ def cmd_bench(args) -> int:
         by = {r["key"]: r for r in res.get("results", [])}
         peers = {by[k]["name"]: by[k]["point_steps_per_s"] for k in ("numpy", "python_control") if k in by}
         d = res["device"]
-        throughput(res["scaling"], peers, title=f"{d['kind']} ({d['platform']}), {res['date'][:10]}", path=args.plot)
+        card = res["cpu"] if d["platform"] == "cpu" else f"{d['kind']} x {d['local_devices']}"
+        throughput(res["scaling"], peers, title=f"{card}, {res['date'][:10]}", path=args.plot)
         say(f"wrote {args.plot}")
     if args.json:
         from jaxctrl.cli import emit_json
