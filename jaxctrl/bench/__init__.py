@@ -156,6 +156,12 @@ def run(
     from jaxctrl.sweeps._summary import _device_info, _versions
 
     say = progress or (lambda line: None)
+    if mjx:  # checked before anything runs
+        from jaxctrl.bench.arm import GAINS
+
+        unknown = [m for m in mjx_models if m not in GAINS]
+        if unknown:
+            raise ValueError(f"bench: unknown MJX arm(s) {unknown} in mjx_models; built-in: {sorted(GAINS)}")
     res = {}
     if sweep:
         res = sweep_bench.run(

@@ -33,6 +33,10 @@ def cmd_bench(args) -> int:
         if not to_stdout:
             print(f"  {line}", file=sys.stderr, flush=True)
 
+    unknown = [m for m in args.mjx_models or () if m not in arm_bench.GAINS]
+    if unknown:
+        print(f"error: --mjx-models: unknown arm(s) {unknown}; built-in: {sorted(arm_bench.GAINS)}", file=sys.stderr)
+        return 2
     res = bench.run(
         batch=args.batch or (2**14 if quick else 2**22),
         steps=args.steps,
