@@ -33,6 +33,14 @@ def cmd_bench(args) -> int:
         if not to_stdout:
             print(f"  {line}", file=sys.stderr, flush=True)
 
+    if not quick and args.batch is None:
+        import jax
+
+        if jax.default_backend() == "cpu":
+            say(
+                "note: the full run is sized for a GPU (4M points, the arms at 32,768 gain sets x 1000 steps) "
+                "and takes hours on a CPU; --quick is the CPU-sized run of every row"
+            )
     unknown = [m for m in args.mjx_models or () if m not in arm_bench.GAINS]
     if unknown:
         print(f"error: --mjx-models: unknown arm(s) {unknown}; built-in: {sorted(arm_bench.GAINS)}", file=sys.stderr)
