@@ -111,7 +111,7 @@ def run(
     chunk=None,
     sweep=True,
     peers=True,
-    numpy_batch=2**14,
+    numpy_batch=2**16,
     control_sets=200,
     gradient_batch=2**16,
     tuning_starts=0,

@@ -81,7 +81,7 @@ def _rel(a, ref):
     return float(np.max(np.abs(a[ok] - ref[ok]) / np.maximum(np.abs(ref[ok]), 1e-12)))
 
 
-def run(kp, kd, ise_bare, *, steps=1000, dt=1e-3, numpy_batch=2**14, sets=200, repeat=3) -> dict:
+def run(kp, kd, ise_bare, *, steps=1000, dt=1e-3, numpy_batch=2**16, sets=200, repeat=3) -> dict:
     """Time both peers on the first gain sets of ``kp``, ``kd`` (``ki = KI``).
 
     Args:

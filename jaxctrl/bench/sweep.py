@@ -100,7 +100,7 @@ def run(
     metric_samples=None,
     chunk=None,
     peers=True,
-    numpy_batch=2**14,
+    numpy_batch=2**16,
     control_sets=200,
 ):
     """Run the benchmark; returns a JSON-able dict of results.
