@@ -51,6 +51,8 @@ def test_summary_and_targets_of_a_small_run():
     assert keys[:4] == ["bare", "rollout", "sweep_all", "sweep_three"] and "numpy" in keys
     for r in res["results"]:
         assert r["point_steps_per_s"] > 0 and np.isfinite(r["ratio_to_bare"])
+        if r["key"] != "python_control":  # one run of a long loop; every other row repeats
+            assert r["median_s"] >= r["seconds"], r
         if r["key"] != "bare":  # every row computes the bare loop's ISE
             assert r["ise_check"]["max_rel_diff_ise"] < 1e-4, r
     # The sweep's own default metric samples, as a user's sweep reads them.

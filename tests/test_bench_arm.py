@@ -85,8 +85,8 @@ def test_run_quick_has_every_key():
     (r,) = out["results"]
     assert r["model"] == "arm2"
     for side in ("project", "bare"):
-        assert set(r[side]) == {"compile_s", "run_s", "steps_per_s"}
-    assert set(r["c_mujoco"]) == {"run_s", "steps_per_s", "threads", "setup_s", "ise_max_rel_diff"}
+        assert set(r[side]) == {"compile_s", "run_s", "median_s", "steps_per_s"}
+    assert set(r["c_mujoco"]) == {"run_s", "median_s", "steps_per_s", "threads", "setup_s", "ise_max_rel_diff"}
     assert r["vs_c_mujoco"] == pytest.approx(r["project"]["steps_per_s"] / r["c_mujoco"]["steps_per_s"])
     tol = 1e-9 if out["x64"] else 1e-3
     assert r["ise_max_rel_diff"] < tol and r["c_mujoco"]["ise_max_rel_diff"] < tol

@@ -27,6 +27,7 @@ as a check that all three simulate the same loop (C MuJoCo always computes in fl
 from __future__ import annotations
 
 import os
+import statistics
 import time
 
 DESCRIPTION = (
@@ -54,12 +55,12 @@ def _timed(fn, arg, repeats):
     compiled = jax.jit(fn).lower(arg).compile()
     compile_s = time.perf_counter() - t0
     out = jax.block_until_ready(compiled(arg))  # warm-up
-    best = float("inf")
+    times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = jax.block_until_ready(compiled(arg))
-        best = min(best, time.perf_counter() - t0)
-    return out, compile_s, best
+        times.append(time.perf_counter() - t0)
+    return out, compile_s, min(times), statistics.median(times)
 
 
 def servo_template(mj_model):
@@ -229,16 +230,18 @@ def c_mujoco_rollout(
     try:
         ise = np.full(batch, dt * float(np.sum((q_d - x0[:nq]) ** 2)))  # the state before the first step
         once(ise)
-        best = float("inf")
+        times = []
         for _ in range(max(1, repeats)):
             t0 = time.perf_counter()
             once()
-            best = min(best, time.perf_counter() - t0)
+            times.append(time.perf_counter() - t0)
+        best = min(times)
     finally:
         pool.close()
     return {
         "ise": ise,
         "run_s": best,
+        "median_s": statistics.median(times),
         "steps_per_s": batch * steps / best,
         "threads": threads,
         "setup_s": setup_s,
@@ -317,8 +320,8 @@ def bench_model(
         return ise
 
     with jax.numpy_rank_promotion("allow"):
-        ise_p, comp_p, run_p = _timed(jax.vmap(project), scales, repeats)
-        ise_b, comp_b, run_b = _timed(jax.vmap(bare), scales, repeats)
+        ise_p, comp_p, run_p, med_p = _timed(jax.vmap(project), scales, repeats)
+        ise_b, comp_b, run_b, med_b = _timed(jax.vmap(bare), scales, repeats)
     ise_p, ise_b = np.asarray(ise_p), np.asarray(ise_b)
 
     def rel_diff(ise):
@@ -332,8 +335,8 @@ def bench_model(
         "steps": steps,
         "dt": dt,
         "law": "joint PD (joint_pid, ki = 0)",
-        "project": {"compile_s": comp_p, "run_s": run_p, "steps_per_s": work / run_p},
-        "bare": {"compile_s": comp_b, "run_s": run_b, "steps_per_s": work / run_b},
+        "project": {"compile_s": comp_p, "run_s": run_p, "median_s": med_p, "steps_per_s": work / run_p},
+        "bare": {"compile_s": comp_b, "run_s": run_b, "median_s": med_b, "steps_per_s": work / run_b},
         "ratio": run_b / run_p,
         "ise_max_rel_diff": rel_diff(ise_p),
     }
@@ -342,6 +345,7 @@ def bench_model(
         c = c_mujoco_rollout(arm.mj_model, kp_sets, kd0, q_d, steps, threads, x0=x0, repeats=repeats)
         row["c_mujoco"] = {
             "run_s": c["run_s"],
+            "median_s": c["median_s"],
             "steps_per_s": c["steps_per_s"],
             "threads": c["threads"],
             "setup_s": c["setup_s"],

@@ -23,14 +23,17 @@ from jaxctrl.bench._task import bench_task
 
 
 def _best(fn, repeat):
+    """``(best, median)`` wall seconds of ``repeat`` calls."""
+    import statistics
+
     import jax
 
-    best = float("inf")
+    times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         jax.block_until_ready(fn())
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return min(times), statistics.median(times)
 
 
 def _compiled(fn, *args):
@@ -93,11 +96,12 @@ def gradient(batch=65536, steps=1000, dt=1e-3, repeat=3):
     rows = []
     for name, fn in fns.items():
         c, comp, temp, out = _compiled(fn, *g)
-        sec = _best(lambda c=c: c(*g), repeat)
+        sec, med = _best(lambda c=c: c(*g), repeat)
         rows.append(
             {
                 "name": name,
                 "seconds": sec,
+                "median_s": med,
                 "compile_s": comp,
                 "temp_bytes": temp,
                 "temp_bytes_per_rollout": None if temp is None else temp / batch,
@@ -181,8 +185,8 @@ def arm_gradient(batch=1024, task_name="tune_arm7_payload", repeat=2):
         ("gradient, reverse mode, checkpointed", jax.vmap(lambda a, b: jax.value_and_grad(value)((a, b)))),
     ):
         c, comp, temp, out = _compiled(fn, kp, kd)
-        sec = _best(lambda c=c: c(kp, kd), repeat)
-        rows.append({"name": name, "seconds": sec, "compile_s": comp, "temp_bytes": temp})
+        sec, med = _best(lambda c=c: c(kp, kd), repeat)
+        rows.append({"name": name, "seconds": sec, "median_s": med, "compile_s": comp, "temp_bytes": temp})
     peak = None
     try:
         peak = jax.devices()[0].memory_stats().get("peak_bytes_in_use")

@@ -20,6 +20,7 @@ each peer's ISEs are compared with the bare loop's on the same gain sets.
 
 from __future__ import annotations
 
+import statistics
 import time
 
 import numpy as np
@@ -91,22 +92,24 @@ def run(kp, kd, ise_bare, *, steps=1000, dt=1e-3, numpy_batch=2**16, sets=200, r
       sets: gain sets of the python-control loop (evenly spaced through ``kp``, ``kd``).
 
     Returns:
-      ``{"numpy": row, "python_control": row}``; a row holds ``seconds`` (best of ``repeat``;
-      python-control runs once, its loop is long), ``points``, ``point_steps_per_s`` and
-      ``ise_max_rel_diff``. ``python_control`` is ``None`` when the package is missing.
+      ``{"numpy": row, "python_control": row}``; a row holds ``seconds`` (best of ``repeat``,
+      ``median_s`` the median; python-control runs once, its loop is long), ``points``,
+      ``point_steps_per_s`` and ``ise_max_rel_diff``. ``python_control`` is ``None`` when the package is missing.
     """
     kp, kd, ise_bare = (np.asarray(a) for a in (kp, kd, ise_bare))
     n = min(numpy_batch, kp.size)
     ki = np.full(n, KI, kp.dtype)
-    best, ise = float("inf"), None
+    times, ise = [], None
     for _ in range(repeat):
         t0 = time.perf_counter()
         ise = numpy_rollout(kp[:n], ki, kd[:n], steps=steps, dt=dt)
-        best = min(best, time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
+    best = min(times)
     out = {
         "numpy": {
             "name": "NumPy, vectorised over gain sets",
             "seconds": best,
+            "median_s": statistics.median(times),
             "points": n,
             "dtype": str(kp.dtype),
             "point_steps_per_s": n * steps / best,

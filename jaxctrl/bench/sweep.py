@@ -18,7 +18,7 @@ Every row runs PID + mass-spring-damper (``m x'' + b x' + k x = u``, RK4 at ``dt
   loop of python-control ``forced_response`` calls, on a subset of the gain sets.
 
 Throughput is closed-loop point-steps per second (``points * steps / seconds``), compile time
-excluded, best of ``repeat`` runs. Every row's ISE is compared with the bare loop's as a check
+excluded, best (and median) of ``repeat`` runs. Every row's ISE is compared with the bare loop's as a check
 that they compute the same loop. Memory is XLA's temporary buffers of the compiled program
 (``memory_analysis``) per point.
 """
@@ -26,6 +26,7 @@ that they compute the same loop. Memory is XLA's temporary buffers of the compil
 from __future__ import annotations
 
 import math
+import statistics
 import time
 
 import numpy as np
@@ -69,13 +70,14 @@ def bare_rollout(kp, ki, kd, *, steps, dt, unroll, m=PLANT["m"], b=PLANT["b"], k
     return c[-1]
 
 
-def _time(fn, repeat):
-    best = math.inf
+def _times(fn, repeat):
+    """Wall seconds of ``repeat`` calls of ``fn`` (each blocks until its result is ready)."""
+    out = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        out.append(time.perf_counter() - t0)
+    return out
 
 
 def _temp_per_point(memory, points):
@@ -148,13 +150,14 @@ def run(
     bare_c = bare.lower(kp_d, ki_d, kd_d).compile()
     bare_compile = time.perf_counter() - t0
     ise_bare = np.asarray(bare_c(kp_d, ki_d, kd_d), np.float64)[:batch]
-    bare_s = _time(lambda: bare_c(kp_d, ki_d, kd_d).block_until_ready(), repeat)
+    bare_t = _times(lambda: bare_c(kp_d, ki_d, kd_d).block_until_ready(), repeat)
 
     rows = [
         {
             "name": "bare lax.scan (inline PID + MSD, RK4, ISE)",
             "key": "bare",
-            "seconds": bare_s,
+            "seconds": min(bare_t),
+            "median_s": statistics.median(bare_t),
             "compile_s": bare_compile,
             "points": batch,
             "temp_bytes_per_point": _temp_per_point(_memory(bare_c), batch),
@@ -175,12 +178,13 @@ def run(
     loop_c = loop.lower(kp_d, kd_d).compile()
     loop_compile = time.perf_counter() - t0
     ise_loop = np.asarray(loop_c(kp_d, kd_d)[2])[:batch]
-    loop_s = _time(lambda: jax.block_until_ready(loop_c(kp_d, kd_d)), repeat)
+    loop_t = _times(lambda: jax.block_until_ready(loop_c(kp_d, kd_d)), repeat)
     rows.append(
         {
             "name": "rollout: jc.rollout under vmap, stable/cls/ise",
             "key": "rollout",
-            "seconds": loop_s,
+            "seconds": min(loop_t),
+            "median_s": statistics.median(loop_t),
             "compile_s": loop_compile,
             "points": batch,
             "temp_bytes_per_point": _temp_per_point(_memory(loop_c), batch),
@@ -211,9 +215,10 @@ def run(
         compile_s = ds.attrs["run"]["compile_s"]
         check = _ise_check(ds["ise"].values, ise_bare)
         del ds
-        best = None
+        best, run_t = None, []
         for _ in range(repeat):
             r = run_sweep().attrs["run"]
+            run_t.append(r["run_s"])
             if best is None or r["run_s"] < best["run_s"]:
                 best = r
         chunk_points = best["chunking"]["chunk_points"]
@@ -222,6 +227,7 @@ def run(
                 "name": label,
                 "key": key,
                 "seconds": best["run_s"],
+                "median_s": statistics.median(run_t),
                 "compile_s": compile_s,
                 "points": batch,
                 "compiled": best["compiled"],
@@ -249,6 +255,7 @@ def run(
                         "name": row["name"],
                         "key": key,
                         "seconds": row["seconds"],
+                        "median_s": row.get("median_s"),
                         "points": row["points"],
                         "peer": True,
                         "ise_check": {"points_compared": row["points"], "max_rel_diff_ise": row["ise_max_rel_diff"]},
@@ -308,14 +315,16 @@ def table(res) -> str:
     lines = [
         f"device: {d['kind']} ({d['platform']}) x {d['local_devices']}; batch {c['batch']:,}, {c['steps']} steps, "
         f"unroll {c['unroll']}, guard {c['guard']}, metric_samples {c['metric_samples']}, {c['dtype']}",
-        f"{'':46s} {'points':>9s} {'seconds':>9s} {'point-steps/s':>14s} {'vs bare':>8s} {'B/point':>8s}"
-        f" {'ISE diff':>8s}",
+        f"{'':46s} {'points':>9s} {'best s':>9s} {'median s':>9s} {'point-steps/s':>14s} {'vs bare':>8s}"
+        f" {'B/point':>8s} {'ISE diff':>8s}",
     ]
     for r in res["results"]:
         mem = r.get("temp_bytes_per_point")
         chk = (r.get("ise_check") or {}).get("max_rel_diff_ise")
+        med = r.get("median_s")
         lines.append(
-            f"{r['name'][:46]:46s} {r['points']:9,d} {r['seconds']:9.3f} {r['point_steps_per_s']:14.3e}"
+            f"{r['name'][:46]:46s} {r['points']:9,d} {r['seconds']:9.3f} {'' if med is None else f'{med:.3f}':>9s}"
+            f" {r['point_steps_per_s']:14.3e}"
             f" {r['ratio_to_bare']:8.2g} {'' if mem is None else f'{mem:.0f}':>8s}"
             f" {'' if chk is None else f'{chk:.1e}':>8s}"
         )
