@@ -52,6 +52,32 @@ def add_json_argument(parser, what="the results"):
     )
 
 
+def add_cpu_devices_argument(parser, what="the batch sharded over them"):
+    """``--cpu-devices N|auto``, the same on every command that shards over devices."""
+    parser.add_argument(
+        "--cpu-devices",
+        default="auto",
+        metavar="N",
+        help=f"CPU cores as JAX devices, {what} (default auto: every available core; 1: one device); "
+        "no effect on GPUs, or when XLA_FLAGS sets a count",
+    )
+
+
+def apply_cpu_devices(args) -> bool:
+    """Make ``--cpu-devices`` CPU cores JAX devices (before JAX's first computation); ``False``
+    (with the error on stderr) where the value is not a count >= 1 or ``auto``."""
+    if args.cpu_devices == "1":
+        return True
+    from jaxctrl.sweeps import use_cpu_cores
+
+    try:
+        use_cpu_cores(None if args.cpu_devices == "auto" else int(args.cpu_devices))
+    except ValueError:
+        print(f"error: --cpu-devices {args.cpu_devices!r}: expected a count >= 1 or auto", file=sys.stderr)
+        return False
+    return True
+
+
 def emit_json(args, obj) -> None:
     """Write ``obj`` as the command's JSON output (see :func:`add_json_argument`)."""
     text = json.dumps(obj, indent=2, allow_nan=False) + "\n"

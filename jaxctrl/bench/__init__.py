@@ -157,11 +157,9 @@ def run(
 
     say = progress or (lambda line: None)
     if mjx:  # checked before anything runs
-        from jaxctrl.bench.arm import GAINS
+        from jaxctrl.bench.arm import check_models
 
-        unknown = [m for m in mjx_models if m not in GAINS]
-        if unknown:
-            raise ValueError(f"bench: unknown MJX arm(s) {unknown} in mjx_models; built-in: {sorted(GAINS)}")
+        check_models(mjx_models)
     res = {}
     if sweep:
         res = sweep_bench.run(

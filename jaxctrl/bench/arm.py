@@ -27,8 +27,9 @@ as a check that all three simulate the same loop (C MuJoCo always computes in fl
 from __future__ import annotations
 
 import os
-import statistics
 import time
+
+from jaxctrl.bench._timing import best_median, compiled, times
 
 DESCRIPTION = (
     "Arm rollout throughput: jaxctrl's mjx_arm loop vs a bare lax.scan(mjx.step) and C MuJoCo's rollout, same PD law."
@@ -48,19 +49,20 @@ GAINS = {  # joint PD gains (N m/rad, N m s/rad) and set-point offsets from the 
 }
 
 
+def check_models(models) -> None:
+    """Raise ``ValueError`` naming any of ``models`` that is not a built-in arm of this benchmark."""
+    unknown = [m for m in models if m not in GAINS]
+    if unknown:
+        raise ValueError(f"unknown arm(s) {unknown}; built-in: {sorted(GAINS)}")
+
+
 def _timed(fn, arg, repeats):
     import jax
 
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(arg).compile()
-    compile_s = time.perf_counter() - t0
-    out = jax.block_until_ready(compiled(arg))  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(compiled(arg))
-        times.append(time.perf_counter() - t0)
-    return out, compile_s, min(times), statistics.median(times)
+    c, compile_s, _ = compiled(fn, arg)
+    out = jax.block_until_ready(c(arg))  # warm-up
+    best, med = best_median(times(lambda: c(arg), repeats))
+    return out, compile_s, best, med
 
 
 def servo_template(mj_model):
@@ -230,18 +232,13 @@ def c_mujoco_rollout(
     try:
         ise = np.full(batch, dt * float(np.sum((q_d - x0[:nq]) ** 2)))  # the state before the first step
         once(ise)
-        times = []
-        for _ in range(max(1, repeats)):
-            t0 = time.perf_counter()
-            once()
-            times.append(time.perf_counter() - t0)
-        best = min(times)
+        best, med = best_median(times(once, repeats))
     finally:
         pool.close()
     return {
         "ise": ise,
         "run_s": best,
-        "median_s": statistics.median(times),
+        "median_s": med,
         "steps_per_s": batch * steps / best,
         "threads": threads,
         "setup_s": setup_s,

@@ -20,35 +20,14 @@ from __future__ import annotations
 import time
 
 from jaxctrl.bench._task import bench_task
-
-
-def _best(fn, repeat):
-    """``(best, median)`` wall seconds of ``repeat`` calls."""
-    import statistics
-
-    import jax
-
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return min(times), statistics.median(times)
+from jaxctrl.bench._timing import best_median, compiled, times
 
 
 def _compiled(fn, *args):
-    import jax
-
-    t0 = time.perf_counter()
-    c = jax.jit(fn).lower(*args).compile()
-    dt = time.perf_counter() - t0
-    try:
-        ma = c.memory_analysis()
-        temp = int(ma.temp_size_in_bytes)
-        out = int(ma.output_size_in_bytes)
-    except Exception:  # noqa: BLE001 - not every backend reports it
-        temp = out = None
-    return c, dt, temp, out
+    c, compile_s, ma = compiled(fn, *args)
+    temp = None if ma is None else int(ma.temp_size_in_bytes)
+    out = None if ma is None else int(ma.output_size_in_bytes)
+    return c, compile_s, temp, out
 
 
 def _gains(batch, dtype):
@@ -96,7 +75,7 @@ def gradient(batch=65536, steps=1000, dt=1e-3, repeat=3):
     rows = []
     for name, fn in fns.items():
         c, comp, temp, out = _compiled(fn, *g)
-        sec, med = _best(lambda c=c: c(*g), repeat)
+        sec, med = best_median(times(lambda c=c: c(*g), repeat))
         rows.append(
             {
                 "name": name,
@@ -185,7 +164,7 @@ def arm_gradient(batch=1024, task_name="tune_arm7_payload", repeat=2):
         ("gradient, reverse mode, checkpointed", jax.vmap(lambda a, b: jax.value_and_grad(value)((a, b)))),
     ):
         c, comp, temp, out = _compiled(fn, kp, kd)
-        sec, med = _best(lambda c=c: c(kp, kd), repeat)
+        sec, med = best_median(times(lambda c=c: c(kp, kd), repeat))
         rows.append({"name": name, "seconds": sec, "median_s": med, "compile_s": comp, "temp_bytes": temp})
     peak = None
     try:

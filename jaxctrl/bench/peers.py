@@ -14,18 +14,19 @@ Both compute the ISE of the same PID + mass-spring-damper loop as the bare ``lax
   plant over a step, which RK4 matches to its truncation error, so the ISEs agree with the bare
   loop's to float32 rounding.
 
-Throughput is point-steps per second (``gain sets * steps / seconds``), best of ``repeat`` runs;
+Throughput is point-steps per second (``gain sets * steps / seconds``), best of ``repeat`` runs
+after an untimed one;
 each peer's ISEs are compared with the bare loop's on the same gain sets.
 """
 
 from __future__ import annotations
 
-import statistics
 import time
 
 import numpy as np
 
 from jaxctrl.bench._task import KI, PLANT
+from jaxctrl.bench._timing import best_median, times
 
 
 def numpy_rollout(kp, ki, kd, *, steps, dt, m=PLANT["m"], b=PLANT["b"], k=PLANT["k"], r=1.0):
@@ -99,17 +100,13 @@ def run(kp, kd, ise_bare, *, steps=1000, dt=1e-3, numpy_batch=2**16, sets=200, r
     kp, kd, ise_bare = (np.asarray(a) for a in (kp, kd, ise_bare))
     n = min(numpy_batch, kp.size)
     ki = np.full(n, KI, kp.dtype)
-    times, ise = [], None
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        ise = numpy_rollout(kp[:n], ki, kd[:n], steps=steps, dt=dt)
-        times.append(time.perf_counter() - t0)
-    best = min(times)
+    ise = numpy_rollout(kp[:n], ki, kd[:n], steps=steps, dt=dt)  # the check's values, untimed
+    best, med = best_median(times(lambda: numpy_rollout(kp[:n], ki, kd[:n], steps=steps, dt=dt), repeat))
     out = {
         "numpy": {
             "name": "NumPy, vectorised over gain sets",
             "seconds": best,
-            "median_s": statistics.median(times),
+            "median_s": med,
             "points": n,
             "dtype": str(kp.dtype),
             "point_steps_per_s": n * steps / best,

@@ -27,11 +27,11 @@ from __future__ import annotations
 
 import math
 import statistics
-import time
 
 import numpy as np
 
 from jaxctrl.bench._task import KI, PLANT, bench_task
+from jaxctrl.bench._timing import best_median, compiled, times
 
 
 def _grid(batch: int):
@@ -68,16 +68,6 @@ def bare_rollout(kp, ki, kd, *, steps, dt, unroll, m=PLANT["m"], b=PLANT["b"], k
     z = jnp.zeros_like(kp)
     c, _ = jax.lax.scan(step, (z, z, z, z, z), None, length=steps, unroll=unroll)
     return c[-1]
-
-
-def _times(fn, repeat):
-    """Wall seconds of ``repeat`` calls of ``fn`` (each blocks until its result is ready)."""
-    out = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t0)
-    return out
 
 
 def _temp_per_point(memory, points):
@@ -142,25 +132,25 @@ def run(
     kp_d = jax.device_put(jnp.asarray(np.concatenate([kp.ravel(), kp.ravel()[:pad]]), dtype), sharding)
     kd_d = jax.device_put(jnp.asarray(np.concatenate([kd.ravel(), kd.ravel()[:pad]]), dtype), sharding)
     ki_d = jnp.full_like(kp_d, KI)
-    bare = jax.jit(
+    bare_c, bare_compile, bare_mem = compiled(
         jax.vmap(lambda a, b_, c: bare_rollout(a, b_, c, steps=steps, dt=dt, unroll=unroll)),
+        kp_d,
+        ki_d,
+        kd_d,
         out_shardings=sharding,
     )
-    t0 = time.perf_counter()
-    bare_c = bare.lower(kp_d, ki_d, kd_d).compile()
-    bare_compile = time.perf_counter() - t0
     ise_bare = np.asarray(bare_c(kp_d, ki_d, kd_d), np.float64)[:batch]
-    bare_t = _times(lambda: bare_c(kp_d, ki_d, kd_d).block_until_ready(), repeat)
+    bare_s, bare_med = best_median(times(lambda: bare_c(kp_d, ki_d, kd_d), repeat))
 
     rows = [
         {
             "name": "bare lax.scan (inline PID + MSD, RK4, ISE)",
             "key": "bare",
-            "seconds": min(bare_t),
-            "median_s": statistics.median(bare_t),
+            "seconds": bare_s,
+            "median_s": bare_med,
             "compile_s": bare_compile,
             "points": batch,
-            "temp_bytes_per_point": _temp_per_point(_memory(bare_c), batch),
+            "temp_bytes_per_point": _temp_per_point(bare_mem, batch),
         }
     ]
 
@@ -173,21 +163,18 @@ def run(
         )
         return m.metrics["stable"], m.metrics["classification"], m.metrics["ise"]
 
-    loop = jax.jit(jax.vmap(point), out_shardings=sharding)
-    t0 = time.perf_counter()
-    loop_c = loop.lower(kp_d, kd_d).compile()
-    loop_compile = time.perf_counter() - t0
+    loop_c, loop_compile, loop_mem = compiled(jax.vmap(point), kp_d, kd_d, out_shardings=sharding)
     ise_loop = np.asarray(loop_c(kp_d, kd_d)[2])[:batch]
-    loop_t = _times(lambda: jax.block_until_ready(loop_c(kp_d, kd_d)), repeat)
+    loop_s, loop_med = best_median(times(lambda: loop_c(kp_d, kd_d), repeat))
     rows.append(
         {
             "name": "rollout: jc.rollout under vmap, stable/cls/ise",
             "key": "rollout",
-            "seconds": min(loop_t),
-            "median_s": statistics.median(loop_t),
+            "seconds": loop_s,
+            "median_s": loop_med,
             "compile_s": loop_compile,
             "points": batch,
-            "temp_bytes_per_point": _temp_per_point(_memory(loop_c), batch),
+            "temp_bytes_per_point": _temp_per_point(loop_mem, batch),
             "ise_check": _ise_check(ise_loop, ise_bare),
         }
     )
@@ -287,17 +274,10 @@ def run(
     }
 
 
-def _memory(compiled):
-    try:
-        return compiled.memory_analysis()
-    except Exception:  # noqa: BLE001 - not every backend reports it
-        return None
-
-
 def throughput_vs_batch(batches, steps=1000, dt=1e-3, unroll=None, repeat=2, metric_samples=None):
-    """Point-steps/s of the bare loop, the rollout row and the default sweep at each batch size
+    """Point-steps/s of the bare loop, the rollout row and both sweep rows at each batch size
     (``jaxctrl bench --plot``): ``{"batches": [...], "rows": {key: [point-steps/s, ...]}}``."""
-    out = {"batches": [], "rows": {"bare": [], "rollout": [], "sweep_all": []}}
+    out = {"batches": [], "rows": {"bare": [], "rollout": [], "sweep_all": [], "sweep_three": []}}
     for b in batches:
         res = run(
             batch=b, steps=steps, dt=dt, unroll=unroll, repeat=repeat, metric_samples=metric_samples, peers=False

@@ -15,17 +15,12 @@ import sys
 def cmd_bench(args) -> int:
     from jaxctrl import bench
     from jaxctrl.bench import arm as arm_bench
+    from jaxctrl.cli import apply_cpu_devices
     from jaxctrl.sweeps._summary import jsonable
 
     quick = args.quick
-    if args.cpu_devices != "1":  # before JAX's first computation, as `jaxctrl sweep` does
-        from jaxctrl.sweeps import use_cpu_cores
-
-        try:
-            use_cpu_cores(None if args.cpu_devices == "auto" else int(args.cpu_devices))
-        except ValueError:
-            print(f"error: --cpu-devices {args.cpu_devices!r}: expected a count >= 1 or auto", file=sys.stderr)
-            return 2
+    if not apply_cpu_devices(args):  # before JAX's first computation, as `jaxctrl sweep` does
+        return 2
     mjx_cfg = arm_bench.QUICK if quick else arm_bench.DEFAULT
     to_stdout = args.json == "-"
 
@@ -41,9 +36,10 @@ def cmd_bench(args) -> int:
                 "note: the full run is sized for a GPU (4M points, the arms at 32,768 gain sets x 1000 steps) "
                 "and takes hours on a CPU; --quick is the CPU-sized run of every row"
             )
-    unknown = [m for m in args.mjx_models or () if m not in arm_bench.GAINS]
-    if unknown:
-        print(f"error: --mjx-models: unknown arm(s) {unknown}; built-in: {sorted(arm_bench.GAINS)}", file=sys.stderr)
+    try:
+        arm_bench.check_models(args.mjx_models or ())
+    except ValueError as exc:
+        print(f"error: --mjx-models: {exc}", file=sys.stderr)
         return 2
     res = bench.run(
         batch=args.batch or (2**14 if quick else 2**22),
@@ -100,7 +96,7 @@ def add_arguments(p):
         action="store_true",
         help="a CPU-sized run of every row (about a minute on 2 cores): batch 2^14, the 2-link arm only",
     )
-    from jaxctrl.cli import add_json_argument
+    from jaxctrl.cli import add_cpu_devices_argument, add_json_argument
 
     add_json_argument(p, "the results (with versions, device, date, summary and targets)")
     p.add_argument("--plot", metavar="FILE", help="also throughput vs batch size as a PNG")
@@ -109,12 +105,7 @@ def add_arguments(p):
         action="store_true",
         help="run the sweep rows on the first device only (default: every local device, as a sweep does)",
     )
-    p.add_argument(
-        "--cpu-devices",
-        default="auto",
-        metavar="N",
-        help="CPU cores as JAX devices, as `jaxctrl sweep` makes them (default auto: every available core)",
-    )
+    add_cpu_devices_argument(p, "as `jaxctrl sweep` makes them")
     p.add_argument("--batch", type=int, help="points (rounded to a power-of-two grid; default 2^22, 2^14 with --quick)")
     p.add_argument("--steps", type=int, default=1000, help="physics steps per rollout (default 1000)")
     p.add_argument("--unroll", type=int, help="lax.scan unroll of every JAX row (default: the sweep's own)")

@@ -54,14 +54,11 @@ def cmd_sweep(args) -> int:
     from pathlib import Path
 
     from jaxctrl import tasks
-    from jaxctrl.sweeps import sweep, use_cpu_cores
+    from jaxctrl.cli import apply_cpu_devices
+    from jaxctrl.sweeps import sweep
 
-    if args.cpu_devices != "1":  # before JAX's first computation
-        try:
-            use_cpu_cores(None if args.cpu_devices == "auto" else int(args.cpu_devices))
-        except ValueError:
-            print(f"error: --cpu-devices {args.cpu_devices!r}: expected a count >= 1 or auto", file=sys.stderr)
-            return 2
+    if not apply_cpu_devices(args):  # before JAX's first computation
+        return 2
     if args.distributed:
         _initialize_distributed(args)
     import jax
@@ -139,7 +136,7 @@ def cmd_plot(args) -> int:
 
 
 def register(sub):
-    from jaxctrl.cli import add_json_argument
+    from jaxctrl.cli import add_cpu_devices_argument, add_json_argument
 
     s = sub.add_parser("sweep", help="batched sweep of a task: sweep.zarr + summary.json + stability_map.png")
     s.add_argument("task", help="task file or built-in task name (with a [sweep] table)")
@@ -154,13 +151,7 @@ def register(sub):
     )
     s.add_argument("--chunk", type=int, metavar="N", help="most points per chunk (default from the memory budget)")
     s.add_argument("--memory-budget", metavar="SIZE", help="bytes per device for a chunk, e.g. 4GB (default measured)")
-    s.add_argument(
-        "--cpu-devices",
-        default="auto",
-        metavar="N",
-        help="CPU cores as JAX devices, the batch sharded over them (default auto: every available core; "
-        "1: one device); no effect on GPUs, or when XLA_FLAGS sets a count",
-    )
+    add_cpu_devices_argument(s)
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     s.add_argument("--no-plot", action="store_true", help="skip stability_map.png")
     add_json_argument(s, "summary.json (with versions and device)")

@@ -8,6 +8,7 @@ _LABELS = {
     "bare": "bare lax.scan (the ceiling)",
     "rollout": "jc.rollout under vmap",
     "sweep_all": "jaxctrl.sweep, default (every metric)",
+    "sweep_three": "jaxctrl.sweep, stable / class / ISE",
 }
 
 
